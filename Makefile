@@ -1,0 +1,50 @@
+# `make run` and `make test` work from nothing: they create .venv, install torch's CPU
+# build first (a wheel on this disk; an unpinned torch would pull a multi-GB CUDA build),
+# then the project with the extras each command needs.
+PYTHON ?= $(shell command -v python3.11 || command -v python3)
+VENV   ?= .venv
+BIN    := $(VENV)/bin
+TORCH  ?= torch==2.13.0
+EXTRAS_RUN  := vlm
+EXTRAS_TEST := ros,vlm,local-vlm,bench,dev
+SCENARIO ?= s3_member_leaves
+TREE     ?= follow_nearest
+SEED     ?= 0
+
+.PHONY: run test install install-run lint bench clean
+
+$(BIN)/python:
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install -q --upgrade pip setuptools wheel
+
+$(VENV)/.torch: | $(BIN)/python
+	$(BIN)/pip install -q $(TORCH)
+	touch $@
+
+$(VENV)/.installed-run: pyproject.toml setup.py $(VENV)/.torch
+	$(BIN)/pip install -q -e ".[$(EXTRAS_RUN)]"
+	touch $@
+
+$(VENV)/.installed-test: pyproject.toml setup.py $(VENV)/.torch
+	$(BIN)/pip install -q -e ".[$(EXTRAS_TEST)]"
+	touch $@ $(VENV)/.installed-run
+
+install-run: $(VENV)/.installed-run
+install: $(VENV)/.installed-test
+
+run: install-run
+	mkdir -p runs
+	$(BIN)/bt-companion sim --scenario $(SCENARIO) --tree $(TREE) --seed $(SEED) --record runs/$(SCENARIO)
+
+test: install
+	$(BIN)/ruff check .
+	$(BIN)/python -m pytest
+
+lint: install
+	$(BIN)/ruff check .
+
+bench: install
+	for b in benchmarks/bench_*.py; do $(BIN)/python $$b || exit 1; done
+
+clean:
+	rm -rf build install log runs .pytest_cache

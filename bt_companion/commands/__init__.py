@@ -1,0 +1,1 @@
+"""Subcommands of ``bt-companion``: one module each, found by ``bt_companion.cli``."""

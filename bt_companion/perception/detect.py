@@ -1,0 +1,320 @@
+"""The classical people detector: ground cut, grid clustering, splitting, person gates.
+
+Why this design, for a 20k-point scan on two shared CPU cores:
+
+* **Clustering on a 2D grid.** Points in the height band are binned into cells of
+  ``cell_m`` and occupied cells are joined by 8-connectivity (``scipy.ndimage.label``).
+  That is linear in the number of points and costs about a millisecond, where DBSCAN on
+  20k points costs tens. Two cells touch when points are closer than about one cell, so
+  ``cell_m`` plays the role of a cluster tolerance.
+* **Splitting what is too big for one person.** People walking shoulder to shoulder
+  (0.5 m apart with 0.45 m wide bodies) leave a gap of a few centimetres, which no
+  tolerance separates reliably. A component wider than one person is therefore split at
+  the peaks of its smoothed point density (peaks at least ``split_separation_m`` apart,
+  refined by a few k-means steps), and every piece is gated on its own.
+* **Gates that know the sensor.** The MID-360 mounted low sees -7..+52 degrees: a person
+  closer than about a metre shows only the legs and hips, a person far away shows the
+  whole body but few points. The height gate therefore asks for the top of the cluster
+  to reach ``min(person_min_top_m, top of the field of view at that range - margin)``,
+  not a fixed height; anything taller than a person, or wider, is an obstacle.
+* **A centre the far side cannot bias.** The LiDAR sees only the near half of a body, so
+  the centroid of the points lies in front of the body's centre, by 0.09 m (chest in
+  view) to 0.15 m (flank in view). The centroid is pushed back along the ray by an
+  amount that follows from an ellipse body model and the visible width (``centre``).
+
+Everything not accepted as a person becomes the obstacle layer: one point per occupied
+cell, in odom.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields, replace
+from typing import Any
+
+import numpy as np
+from scipy import ndimage
+
+from bt_companion.model import Pose2D
+from bt_companion.perception.types import Detection, DetectionResult
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    """Parameters of the classical detector; every distance in metres, heights above ground."""
+
+    min_range_m: float = 0.35          # closer returns are the robot itself
+    max_range_m: float = 15.0          # crop: beyond this people get too few points
+    ground: str = "band"               # "band": z > ground_z_m; "plane": fit the ground first
+    ground_z_m: float = 0.12           # height band floor (above the fitted ground)
+    max_z_m: float = 3.0               # ignore points above (ceilings, branches)
+    cell_m: float = 0.1                # clustering cell = cluster tolerance
+    min_points: int = 5                # a person has at least this many returns
+    person_max_width_m: float = 0.85   # one person's largest horizontal extent
+    person_min_width_m: float = 0.05
+    person_max_top_m: float = 1.85     # taller than this is not a person (the sim: people 1.75, walls 2.0)
+    person_min_top_m: float = 1.3      # a fully visible person reaches this high (sim obstacles: 1.2)
+    person_max_bottom_m: float = 0.9   # a person's cluster reaches down at least to here
+    person_min_span_m: float = 0.3     # vertical extent of a person's points
+    fov_up_deg: float = 52.0           # sensor's upper field-of-view limit
+    top_margin_m: float = 0.2          # slack under the field-of-view top in the height gate
+    split_separation_m: float = 0.4    # density peaks closer than this are one person
+    split_smoothing_m: float = 0.08    # Gaussian sigma of the density used for splitting
+    body_half_width_m: float = 0.19    # body ellipse: half the shoulder-to-shoulder width (mean over height)
+    body_half_depth_m: float = 0.12    # body ellipse: half the chest-to-back depth
+    wall_max_residual_m: float = 0.025  # a long component this close to a line is a wall (2 cm noise)
+    wall_min_length_m: float = 1.2
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> DetectorConfig:
+        """Build from a mapping, naming the offending key when one is unknown."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(f"unknown detector parameter(s) {unknown}; known: {sorted(known)}")
+        return replace(cls(), **values)
+
+    def __post_init__(self) -> None:
+        if self.ground not in ("band", "plane"):
+            raise ValueError(f"detector ground must be 'band' or 'plane', got {self.ground!r}")
+        if self.cell_m <= 0 or self.max_range_m <= self.min_range_m:
+            raise ValueError("detector needs cell_m > 0 and max_range_m > min_range_m")
+
+
+def finite_rows(points: np.ndarray) -> np.ndarray:
+    """Rows of ``points`` (N, >=3) whose x, y and z are all finite."""
+    pts = np.asarray(points)
+    if pts.size == 0:
+        return np.zeros((0, 3), dtype=np.float32)
+    return pts[np.isfinite(pts[:, :3]).all(axis=1), :3]
+
+
+def fit_ground_plane(points: np.ndarray, band_m: float = 0.3, iterations: int = 3) -> np.ndarray | None:
+    """Least-squares ground plane z = a x + b y + c from points near z = 0, or None.
+
+    Used with ``ground="plane"`` on a robot whose base pitches or whose floor slopes;
+    iterations drop points farther than 5 cm from the previous fit (people's feet, kerbs).
+    """
+    cand = points[np.abs(points[:, 2]) < band_m]
+    if cand.shape[0] < 50:
+        return None
+    coef = None
+    for _ in range(iterations):
+        a = np.c_[cand[:, 0], cand[:, 1], np.ones(cand.shape[0])]
+        coef, *_ = np.linalg.lstsq(a, cand[:, 2], rcond=None)
+        resid = np.abs(a @ coef - cand[:, 2])
+        keep = resid < 0.05
+        if keep.sum() < 50:
+            break
+        cand = cand[keep]
+    return coef
+
+
+def grid_cells(xy: np.ndarray, cell_m: float) -> np.ndarray:
+    """One point per occupied ``cell_m`` cell (cell centres), for a compact obstacle layer."""
+    if xy.shape[0] == 0:
+        return np.zeros((0, 2))
+    idx = np.floor(xy / cell_m).astype(np.int64)
+    uniq = np.unique(idx, axis=0)
+    return (uniq + 0.5) * cell_m
+
+
+class ClassicalDetector:
+    """Grid-clustering people detector (see the module docstring for the why)."""
+
+    name = "classical"
+
+    def __init__(self, config: DetectorConfig | None = None) -> None:
+        self.config = config or DetectorConfig()
+
+    # -- public --------------------------------------------------------------------
+    def detect(self, points: np.ndarray, sensor: Pose2D, sensor_z_m: float = 0.4) -> DetectionResult:
+        """Detect people in an odom cloud (z above ground); NaN/inf rows and empty clouds are fine."""
+        cfg = self.config
+        pts = self.preprocess(points, sensor)
+        if pts.shape[0] == 0:
+            return DetectionResult(detections=(), obstacles=np.zeros((0, 2)))
+        labels, n_comp = self._components(pts[:, :2])
+        order = np.argsort(labels, kind="stable")
+        bounds = np.searchsorted(labels[order], np.arange(n_comp + 2))
+        detections: list[Detection] = []
+        obstacle_parts: list[np.ndarray] = []
+        sxy = np.array([sensor.x, sensor.y])
+        for comp in range(1, n_comp + 1):
+            members = pts[order[bounds[comp]:bounds[comp + 1]]]
+            if members.shape[0] == 0:
+                continue
+            found = self._people_in_component(members, sxy, sensor_z_m)
+            if found is None:
+                obstacle_parts.append(members[:, :2])
+                continue
+            people, rest = found
+            detections.extend(people)
+            if rest.shape[0]:
+                obstacle_parts.append(rest[:, :2])
+        obstacles = (
+            grid_cells(np.concatenate(obstacle_parts), cfg.cell_m) if obstacle_parts else np.zeros((0, 2))
+        )
+        return DetectionResult(detections=tuple(detections), obstacles=obstacles)
+
+    def preprocess(self, points: np.ndarray, sensor: Pose2D) -> np.ndarray:
+        """Finite points inside the range crop and the height band, z as height above ground."""
+        cfg = self.config
+        pts = finite_rows(points).astype(np.float64, copy=False)
+        if pts.shape[0] == 0:
+            return pts
+        if cfg.ground == "plane":
+            coef = fit_ground_plane(pts)
+            if coef is not None:
+                pts = pts.copy()
+                pts[:, 2] -= pts[:, 0] * coef[0] + pts[:, 1] * coef[1] + coef[2]
+        dx = pts[:, 0] - sensor.x
+        dy = pts[:, 1] - sensor.y
+        r2 = dx * dx + dy * dy
+        keep = (
+            (r2 >= cfg.min_range_m**2) & (r2 <= cfg.max_range_m**2)
+            & (pts[:, 2] > cfg.ground_z_m) & (pts[:, 2] < cfg.max_z_m)
+        )
+        return pts[keep]
+
+    # -- clustering ----------------------------------------------------------------
+    def _components(self, xy: np.ndarray) -> tuple[np.ndarray, int]:
+        """Label every point with its 8-connected grid component (1..n)."""
+        cell = self.config.cell_m
+        idx = np.floor(xy / cell).astype(np.int64)
+        lo = idx.min(axis=0)
+        idx -= lo
+        shape = tuple(int(v) + 1 for v in idx.max(axis=0))
+        grid = np.zeros(shape, dtype=bool)
+        grid[idx[:, 0], idx[:, 1]] = True
+        lab, n = ndimage.label(grid, structure=np.ones((3, 3), dtype=bool))
+        return lab[idx[:, 0], idx[:, 1]], int(n)
+
+    def _people_in_component(
+        self, pts: np.ndarray, sensor_xy: np.ndarray, sensor_z_m: float
+    ) -> tuple[list[Detection], np.ndarray] | None:
+        """People in one component and its leftover points; None when it is all obstacle."""
+        cfg = self.config
+        if pts.shape[0] < cfg.min_points:
+            return None
+        xy = pts[:, :2]
+        extent = float(np.hypot(*(xy.max(axis=0) - xy.min(axis=0))))
+        if extent <= cfg.person_max_width_m:
+            pieces = [np.arange(pts.shape[0])]
+        else:
+            if self._is_wall(xy):
+                return None
+            pieces = self._split(xy)
+        people: list[Detection] = []
+        rest: list[np.ndarray] = []
+        for piece in pieces:
+            sub = pts[piece]
+            det = self._gate_and_centre(sub, sensor_xy, sensor_z_m)
+            if det is None:
+                rest.append(sub)
+            else:
+                people.append(det)
+        leftover = np.concatenate(rest) if rest else np.zeros((0, 3))
+        return people, leftover
+
+    def _is_wall(self, xy: np.ndarray) -> bool:
+        """A long, straight component: a wall or a box side, never a row of bodies (which curve)."""
+        cfg = self.config
+        centred = xy - xy.mean(axis=0)
+        cov = centred.T @ centred / max(xy.shape[0] - 1, 1)
+        evals, evecs = np.linalg.eigh(cov)
+        major = evecs[:, 1]
+        along = centred @ major
+        length = float(along.max() - along.min())
+        resid = math.sqrt(max(float(evals[0]), 0.0))
+        return length >= cfg.wall_min_length_m and resid <= cfg.wall_max_residual_m
+
+    def _split(self, xy: np.ndarray) -> list[np.ndarray]:
+        """Split a too-wide component at the peaks of its smoothed 2D point density."""
+        cfg = self.config
+        fine = 0.05
+        lo = xy.min(axis=0)
+        idx = np.floor((xy - lo) / fine).astype(np.int64)
+        shape = tuple(int(v) + 1 for v in idx.max(axis=0))
+        hist = np.zeros(shape, dtype=np.float64)
+        np.add.at(hist, (idx[:, 0], idx[:, 1]), 1.0)
+        smooth = ndimage.gaussian_filter(hist, sigma=cfg.split_smoothing_m / fine, mode="constant")
+        size = 2 * round(cfg.split_separation_m / 2 / fine) + 1
+        peaks_mask = (smooth == ndimage.maximum_filter(smooth, size=size, mode="constant")) & (
+            smooth >= 0.1 * smooth.max()
+        )
+        pidx = np.argwhere(peaks_mask)
+        if pidx.shape[0] <= 1:
+            return [np.arange(xy.shape[0])]
+        values = smooth[pidx[:, 0], pidx[:, 1]]
+        cand = lo + (pidx[np.argsort(-values)] + 0.5) * fine
+        seeds: list[np.ndarray] = []
+        for c in cand:  # strongest first; drop plateau twins and near-duplicates
+            if all(np.hypot(*(c - s)) >= cfg.split_separation_m * 0.75 for s in seeds):
+                seeds.append(c)
+        centres = np.array(seeds)
+        assign = np.zeros(xy.shape[0], dtype=np.int64)
+        for _ in range(4):  # k-means refinement from the density seeds
+            d2 = ((xy[:, None, :] - centres[None, :, :]) ** 2).sum(axis=2)
+            assign = d2.argmin(axis=1)
+            for k in range(centres.shape[0]):
+                sel = assign == k
+                if sel.any():
+                    centres[k] = xy[sel].mean(axis=0)
+        return [np.flatnonzero(assign == k) for k in range(centres.shape[0]) if (assign == k).any()]
+
+    # -- gating and centre ---------------------------------------------------------
+    def _gate_and_centre(self, pts: np.ndarray, sensor_xy: np.ndarray, sensor_z_m: float) -> Detection | None:
+        """A Detection when ``pts`` are person-shaped, else None."""
+        cfg = self.config
+        n = pts.shape[0]
+        if n < cfg.min_points:
+            return None
+        xy = pts[:, :2]
+        span_xy = xy.max(axis=0) - xy.min(axis=0)
+        width = float(np.hypot(*span_xy))
+        if width > cfg.person_max_width_m or width < cfg.person_min_width_m:
+            return None
+        z = pts[:, 2]
+        top, bottom = float(z.max()), float(z.min())
+        if top > cfg.person_max_top_m or bottom > cfg.person_max_bottom_m:
+            return None
+        rel = xy - sensor_xy
+        near = float(np.sqrt((rel * rel).sum(axis=1).min()))
+        visible_top = sensor_z_m + near * math.tan(math.radians(cfg.fov_up_deg))
+        if top < min(cfg.person_min_top_m, visible_top - cfg.top_margin_m):
+            return None
+        if top - bottom < min(cfg.person_min_span_m, visible_top - cfg.ground_z_m - cfg.top_margin_m):
+            return None
+        cx, cy = self.centre(xy, sensor_xy)
+        score = min(1.0, n / (4.0 * cfg.min_points))
+        return Detection(x=cx, y=cy, n_points=n, height_m=top, width_m=width, score=score)
+
+    def centre(self, xy: np.ndarray, sensor_xy: np.ndarray) -> tuple[float, float]:
+        """Body centre from its visible side: the centroid pushed back along the ray.
+
+        A body is close to an ellipse (``body_half_width_m`` across the shoulders,
+        ``body_half_depth_m`` chest to back). Seen from afar, the returns of an ellipse
+        whose semi-axis along the ray is ``h`` have their centroid ``pi/4 * h`` in front of
+        the centre. ``h`` follows from the visible half width ``w`` across the ray: the
+        product of the two support widths of an ellipse seen along an axis is the product
+        of its semi-axes, so ``h ~ half_width * half_depth / w`` (broad side in view:
+        shallow; flank in view: deep), clipped to the body's semi-axes.
+        """
+        cfg = self.config
+        mean = xy.mean(axis=0)
+        ray = mean - sensor_xy
+        dist = float(np.hypot(*ray))
+        if dist < 1e-6:
+            return float(mean[0]), float(mean[1])
+        u = ray / dist
+        lateral = (xy - mean) @ np.array([-u[1], u[0]])
+        w = 0.5 * float(lateral.max() - lateral.min())
+        lo = min(cfg.body_half_depth_m, cfg.body_half_width_m)
+        hi = max(cfg.body_half_depth_m, cfg.body_half_width_m)
+        h = float(np.clip(cfg.body_half_width_m * cfg.body_half_depth_m / max(w, 1e-3), lo, hi))
+        c = mean + (math.pi / 4.0) * h * u
+        return float(c[0]), float(c[1])
+
+
+__all__ = ["ClassicalDetector", "DetectorConfig", "finite_rows", "fit_ground_plane", "grid_cells"]

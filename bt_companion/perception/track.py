@@ -1,0 +1,233 @@
+"""Multi-person tracker: a constant-velocity Kalman filter per person, global assignment.
+
+Why these choices:
+
+* **Constant velocity** is what people walking together do over a scan period (0.1 s)
+  and over the ~1 s a member spends hidden behind another; the white-noise acceleration
+  ``accel_std`` lets turns and stops through.
+* **Global assignment** (``scipy.optimize.linear_sum_assignment``) on a Mahalanobis cost,
+  gated both statistically and by a hard distance, because greedy nearest-neighbour
+  swaps IDs exactly where it matters: people walking shoulder to shoulder. Confirmed
+  tracks are assigned before tentative ones so a clutter blip cannot steal a person.
+* **Birth after ``birth_hits`` hits, death after ``death_timeout_s`` without one**: a
+  hidden member coasts on its prediction (its gate grows with its covariance) and picks
+  up its own ID when it reappears. IDs count up from 1 and are never reused, so a new ID
+  always means a new track; group reasoning reads an ID switch as someone leaving.
+* A **history window** of filtered positions per track feeds the reasoners' trajectory
+  similarity.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass, fields, replace
+from typing import Any
+
+import numpy as np
+from scipy.optimize import linear_sum_assignment
+
+from bt_companion.model import Track
+
+_BIG = 1e6
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    """Tracker parameters (seconds, metres, m/s^2)."""
+
+    meas_std_m: float = 0.08         # detection position noise
+    accel_std: float = 1.5           # white-noise acceleration of a walking person
+    init_speed_std: float = 1.0      # prior spread of a new track's velocity
+    gate_m: float = 1.0              # hard gate: never associate farther than this
+    gate_chi2: float = 13.8          # statistical gate (chi-square, 2 dof, 99.9 %)
+    birth_hits: int = 3              # hits before a track is confirmed and reported
+    tentative_max_misses: int = 2    # a tentative track dies after this many missed scans
+    death_timeout_s: float = 1.8     # a confirmed track dies this long after its last hit
+    report_coast_s: float = 1.2      # coasting tracks are reported for this long
+    history_s: float = 4.0           # trajectory window kept per track
+    max_speed_mps: float = 3.0       # velocity clamp: nobody in the sim runs faster
+
+    @classmethod
+    def from_dict(cls, values: dict[str, Any]) -> TrackerConfig:
+        """Build from a mapping, naming the offending key when one is unknown."""
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise ValueError(f"unknown tracker parameter(s) {unknown}; known: {sorted(known)}")
+        return replace(cls(), **values)
+
+    def __post_init__(self) -> None:
+        if self.birth_hits < 1 or self.death_timeout_s <= 0 or self.gate_m <= 0:
+            raise ValueError("tracker needs birth_hits >= 1, death_timeout_s > 0 and gate_m > 0")
+
+
+class _KalmanTrack:
+    """State [x, y, vx, vy] and covariance of one person, plus its bookkeeping."""
+
+    def __init__(self, track_id: int, t: float, xy: np.ndarray, cfg: TrackerConfig) -> None:
+        self.id = track_id
+        self.x = np.array([xy[0], xy[1], 0.0, 0.0])
+        self.p = np.diag([cfg.meas_std_m**2, cfg.meas_std_m**2, cfg.init_speed_std**2, cfg.init_speed_std**2])
+        self.t = t
+        self.last_hit_t = t
+        self.hits = 1
+        self.misses = 0
+        self.confirmed = cfg.birth_hits <= 1
+        self.history: deque[tuple[float, float, float]] = deque()
+        self.history.append((t, float(xy[0]), float(xy[1])))
+
+    def predict(self, t: float, cfg: TrackerConfig) -> None:
+        dt = t - self.t
+        if dt <= 0:
+            return
+        f = np.eye(4)
+        f[0, 2] = f[1, 3] = dt
+        q = cfg.accel_std**2
+        dt2, dt3, dt4 = dt * dt, dt**3, dt**4
+        qm = q * np.array([
+            [dt4 / 4, 0, dt3 / 2, 0],
+            [0, dt4 / 4, 0, dt3 / 2],
+            [dt3 / 2, 0, dt2, 0],
+            [0, dt3 / 2, 0, dt2],
+        ])
+        self.x = f @ self.x
+        self.p = f @ self.p @ f.T + qm
+        self.t = t
+
+    def innovation(self, z: np.ndarray, r: float) -> tuple[np.ndarray, np.ndarray]:
+        s = self.p[:2, :2] + r * np.eye(2)
+        return z - self.x[:2], s
+
+    def update(self, z: np.ndarray, cfg: TrackerConfig) -> None:
+        r = cfg.meas_std_m**2
+        y, s = self.innovation(z, r)
+        k = self.p[:, :2] @ np.linalg.inv(s)
+        self.x = self.x + k @ y
+        self.p = self._joseph(k, r)
+        speed = math.hypot(self.x[2], self.x[3])
+        if speed > cfg.max_speed_mps:
+            self.x[2:] *= cfg.max_speed_mps / speed
+        self.hits += 1
+        self.misses = 0
+        self.last_hit_t = self.t
+        if self.hits >= cfg.birth_hits:
+            self.confirmed = True
+
+    def _joseph(self, k: np.ndarray, r: float) -> np.ndarray:
+        """Joseph-form covariance update: stays symmetric positive definite over long runs."""
+        h = np.zeros((2, 4))
+        h[0, 0] = h[1, 1] = 1.0
+        a = np.eye(4) - k @ h
+        return a @ self.p @ a.T + r * (k @ k.T)
+
+
+class PeopleTracker:
+    """Tracks people across scans; ``step(t, positions)`` returns the reported Tracks."""
+
+    def __init__(self, config: TrackerConfig | None = None) -> None:
+        self.config = config or TrackerConfig()
+        self._tracks: list[_KalmanTrack] = []
+        self._next_id = 1
+        self._t: float | None = None
+
+    @property
+    def time(self) -> float | None:
+        """Time of the last processed scan, or None before the first."""
+        return self._t
+
+    def reset(self) -> None:
+        """Forget every track (IDs still never repeat)."""
+        self._tracks.clear()
+        self._t = None
+
+    def step(self, t: float, detections: np.ndarray) -> tuple[Track, ...]:
+        """Fold in one scan's detections (M, 2) in odom at time ``t``; return reported tracks.
+
+        Scans must come in time order; a scan older than the previous one is refused,
+        because running the filter backwards silently corrupts every velocity.
+        """
+        cfg = self.config
+        z = np.asarray(detections, dtype=float).reshape(-1, 2)
+        z = z[np.isfinite(z).all(axis=1)]
+        if self._t is not None and t < self._t:
+            raise ValueError(f"scan time {t:.3f} s is older than the previous scan {self._t:.3f} s")
+        self._t = t
+        for tr in self._tracks:
+            tr.predict(t, cfg)
+        unmatched = np.ones(z.shape[0], dtype=bool)
+        confirmed = [tr for tr in self._tracks if tr.confirmed]
+        tentative = [tr for tr in self._tracks if not tr.confirmed]
+        hit: set[int] = set()
+        for group in (confirmed, tentative):
+            free = np.flatnonzero(unmatched)
+            if not group or free.size == 0:
+                continue
+            for ti, di in self._assign(group, z[free]):
+                tr = group[ti]
+                tr.update(z[free[di]], cfg)
+                unmatched[free[di]] = False
+                hit.add(tr.id)
+        for tr in self._tracks:
+            if tr.id not in hit:
+                tr.misses += 1
+        self._tracks = [tr for tr in self._tracks if self._alive(tr, t)]
+        for zi in np.flatnonzero(unmatched):
+            self._tracks.append(_KalmanTrack(self._next_id, t, z[zi], cfg))
+            self._next_id += 1
+        for tr in self._tracks:
+            tr.history.append((t, float(tr.x[0]), float(tr.x[1])))
+            while tr.history and tr.history[0][0] < t - cfg.history_s:
+                tr.history.popleft()
+        return self.tracks()
+
+    def tracks(self) -> tuple[Track, ...]:
+        """Confirmed tracks hit recently enough to report, as immutable model Tracks."""
+        cfg = self.config
+        if self._t is None:
+            return ()
+        out = []
+        for tr in self._tracks:
+            if not tr.confirmed:
+                continue
+            coast = self._t - tr.last_hit_t
+            if coast > cfg.report_coast_s:
+                continue
+            conf = 1.0 if coast <= 0 else max(0.05, 1.0 - coast / cfg.death_timeout_s)
+            out.append(Track(
+                id=tr.id, t=self._t, x=float(tr.x[0]), y=float(tr.x[1]),
+                vx=float(tr.x[2]), vy=float(tr.x[3]),
+                history=np.array(tr.history, dtype=float).reshape(-1, 3), confidence=conf,
+            ))
+        return tuple(out)
+
+    def _alive(self, tr: _KalmanTrack, t: float) -> bool:
+        cfg = self.config
+        if tr.confirmed:
+            return t - tr.last_hit_t <= cfg.death_timeout_s
+        return tr.misses <= cfg.tentative_max_misses
+
+    def _assign(self, group: list[_KalmanTrack], z: np.ndarray) -> list[tuple[int, int]]:
+        """Pairs (track index, detection index) of the gated minimum-cost assignment."""
+        cfg = self.config
+        r = cfg.meas_std_m**2
+        cost = np.full((len(group), z.shape[0]), _BIG)
+        for i, tr in enumerate(group):
+            s = tr.p[:2, :2] + r * np.eye(2)
+            s_inv = np.linalg.inv(s)
+            d = z - tr.x[:2]
+            m2 = np.einsum("ij,jk,ik->i", d, s_inv, d)
+            eu = np.sqrt((d * d).sum(axis=1))
+            ok = (m2 <= cfg.gate_chi2) & (eu <= cfg.gate_m)
+            # Mahalanobis plus log-det: a coasting track with a wide gate does not win
+            # a detection that a well-localised neighbour explains better.
+            cost[i, ok] = m2[ok] + math.log(max(np.linalg.det(s), 1e-12))
+        if not np.any(cost < _BIG):
+            return []
+        finite = cost < _BIG
+        shifted = np.where(finite, cost - cost[finite].min(), _BIG)
+        rows, cols = linear_sum_assignment(shifted)
+        return [(int(i), int(j)) for i, j in zip(rows, cols, strict=True) if finite[i, j]]
+
+
+__all__ = ["PeopleTracker", "TrackerConfig"]

@@ -1,0 +1,196 @@
+"""Partition people into groups by proxemic distance and trajectory similarity over a window.
+
+Why these cues: people who walk together keep a personal-space distance to each other
+(Hall's 0.45-1.2 m personal zone, rarely beyond ~2 m) *and* move with nearly the same
+velocity for seconds at a time; strangers may come as close when they pass, but only for a
+moment and with different velocities. Both cues are averaged over the window rather than
+read at one instant, so a passer-by brushing past a group is not absorbed, while a
+newcomer who keeps pace with the group is.
+
+All tracks are resampled onto one time grid spanning the window (linear interpolation of
+each history; no extrapolation), so tracks with different time stamps or lengths compare
+only over the time both were seen. Pairs seen together for too short a time are not
+linked. Linked pairs are then merged by single linkage with a guard: two clusters are only
+merged if their *average* pair cost stays below the link threshold too, so a crowd of
+independent walkers does not chain into one group.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from bt_companion.model import Scene, Track
+
+
+@dataclass(frozen=True)
+class PartitionParams:
+    """Tunable thresholds of :func:`partition`; one set serves the sim and ETH/UCY alike.
+
+    The pair cost of two moving people is
+    ``lon / longitudinal_scale_m + lat / lateral_scale_m + dv / velocity_scale_mps``: ``lon``
+    and ``lat`` are the mean absolute offsets along and across the pair's mean heading, ``dv``
+    the mean velocity difference, all over the pair's common time. Splitting the offset by
+    heading is what separates companions (abreast: small ``lon``) from strangers in the same
+    stream (one behind the other, same velocity). A pair is linked when the cost is below 1
+    and the mean distance is below ``max_distance_m``; clusters merge while their mean pair
+    cost stays below ``merge_mean_cost``. Pairs of
+    people who are both standing (mean speed below ``standing_speed_mps``) compare by
+    distance only, against ``standing_distance_m``, because their velocities are noise.
+    """
+
+    window_s: float = 3.2
+    longitudinal_scale_m: float = 2.0
+    lateral_scale_m: float = 3.0
+    velocity_scale_mps: float = 0.6
+    merge_mean_cost: float = 1.0
+    max_distance_m: float = 2.0
+    standing_speed_mps: float = 0.25
+    standing_distance_m: float = 1.2
+    min_overlap_s: float = 0.8
+    sample_period_s: float = 0.2
+
+
+def _velocity_history(tr: Track) -> np.ndarray:
+    """(K, 2) velocities at the history's time stamps: finite differences, or the track's own."""
+    h = tr.history
+    if len(h) >= 2:
+        t = h[:, 0]
+        if np.all(np.diff(t) > 0):
+            return np.column_stack([np.gradient(h[:, 1], t), np.gradient(h[:, 2], t)])
+    return np.tile([tr.vx, tr.vy], (max(len(h), 1), 1))
+
+
+def resample(tracks: tuple[Track, ...], t0: float, t1: float, period: float) -> tuple[np.ndarray, ...]:
+    """Positions and velocities of all tracks on a common grid over [t0, t1].
+
+    Returns ``(grid, pos, vel, valid)``: pos/vel are (N, K, 2), valid is (N, K) and marks the
+    samples inside each track's observed time span. A track without history contributes its
+    current position and velocity at the grid sample nearest its time stamp.
+    """
+    k = max(1, int(np.floor((t1 - t0) / period + 1e-9)) + 1)
+    grid = t1 - period * np.arange(k)[::-1]
+    n = len(tracks)
+    pos = np.zeros((n, k, 2))
+    vel = np.zeros((n, k, 2))
+    valid = np.zeros((n, k), dtype=bool)
+    for a, tr in enumerate(tracks):
+        h = tr.history
+        if len(h) == 0:
+            h = np.array([[tr.t, tr.x, tr.y]])
+        v = _velocity_history(tr) if len(tr.history) else np.array([[tr.vx, tr.vy]])
+        keep = (h[:, 0] >= t0 - 1e-9) & (h[:, 0] <= t1 + 1e-9)
+        h, v = h[keep], v[keep]
+        if len(h) == 0:
+            continue
+        if len(h) == 1:
+            j = int(np.argmin(np.abs(grid - h[0, 0])))
+            pos[a, j], vel[a, j], valid[a, j] = h[0, 1:], v[0], True
+            continue
+        inside = (grid >= h[0, 0] - 1e-9) & (grid <= h[-1, 0] + 1e-9)
+        if not inside.any():
+            j = int(np.argmin(np.abs(grid - h[-1, 0])))
+            inside[j] = True
+        g = grid[inside]
+        for c in range(2):
+            pos[a, inside, c] = np.interp(g, h[:, 0], h[:, 1 + c])
+            vel[a, inside, c] = np.interp(g, h[:, 0], v[:, c])
+        valid[a, inside] = True
+    return grid, pos, vel, valid
+
+
+@dataclass(frozen=True)
+class PairStats:
+    """Pairwise window statistics, (N, N) arrays: overlap seconds, mean distance, mean offsets
+    along and across the pair's mean heading, mean |dv|, mean speed of the pair."""
+
+    overlap_s: np.ndarray
+    distance: np.ndarray
+    longitudinal: np.ndarray
+    lateral: np.ndarray
+    dvel: np.ndarray
+    speed: np.ndarray
+
+
+def pair_stats(scene: Scene, params: PartitionParams) -> PairStats:
+    """Mean distance and velocity difference of every pair over their common time in the window."""
+    t1 = scene.t
+    t0 = t1 - params.window_s
+    _, pos, vel, valid = resample(scene.tracks, t0, t1, params.sample_period_s)
+    both = valid[:, None, :] & valid[None, :, :]  # (N, N, K)
+    cnt = both.sum(axis=2)
+    safe = np.maximum(cnt, 1)
+    rel = pos[None, :] - pos[:, None]  # (N, N, K, 2): j relative to i
+    dist = np.linalg.norm(rel, axis=3)
+    vm = 0.5 * (vel[:, None] + vel[None, :])
+    heading = vm / np.maximum(np.linalg.norm(vm, axis=3, keepdims=True), 1e-6)
+    lon = np.abs((rel * heading).sum(axis=3))
+    lat = np.abs(rel[..., 0] * heading[..., 1] - rel[..., 1] * heading[..., 0])
+    dv = np.linalg.norm(vel[:, None] - vel[None, :], axis=3)
+    spd = np.linalg.norm(vel, axis=2)
+    mspd = 0.5 * (spd[:, None, :] + spd[None, :, :])
+    inf = np.where(cnt > 0, 0.0, np.inf)
+    return PairStats(
+        overlap_s=(cnt - 1).clip(min=0) * params.sample_period_s,
+        distance=(dist * both).sum(2) / safe + inf,
+        longitudinal=(lon * both).sum(2) / safe + inf,
+        lateral=(lat * both).sum(2) / safe + inf,
+        dvel=(dv * both).sum(2) / safe + inf,
+        speed=(mspd * both).sum(2) / safe + inf,
+    )
+
+
+def pair_cost(stats: PairStats, params: PartitionParams) -> np.ndarray:
+    """(N, N) link cost; below 1 means "these two walk together". The diagonal is 0."""
+    moving = (
+        stats.longitudinal / params.longitudinal_scale_m
+        + stats.lateral / params.lateral_scale_m
+        + stats.dvel / params.velocity_scale_mps
+    )
+    moving = np.where(stats.distance <= params.max_distance_m, moving, np.inf)
+    standing = np.where(
+        stats.distance <= params.standing_distance_m, stats.distance / params.standing_distance_m, np.inf
+    )
+    cost = np.where(stats.speed < params.standing_speed_mps, standing, moving)
+    cost = np.where(stats.overlap_s + 1e-9 >= params.min_overlap_s, cost, np.inf)
+    np.fill_diagonal(cost, 0.0)
+    return cost
+
+
+def cluster(cost: np.ndarray, merge_mean_cost: float = 1.0) -> list[list[int]]:
+    """Agglomerative merge of linked pairs (cost < 1), cheapest first, guarded by average linkage.
+
+    Why not connected components: in a crowd, A-B and B-C can each be linked while A and C
+    are strangers; requiring the mean cost between the two clusters to stay below
+    ``merge_mean_cost`` stops that chain (pairs never linked count as cost 2 in the mean, so
+    a long group can still grow along its links). Returns lists of row indices.
+    """
+    n = cost.shape[0]
+    label = list(range(n))
+    members: dict[int, list[int]] = {i: [i] for i in range(n)}
+    iu, ju = np.triu_indices(n, k=1)
+    c = cost[iu, ju]
+    for e in np.argsort(c, kind="stable"):
+        if not c[e] < 1.0:
+            break
+        a, b = label[iu[e]], label[ju[e]]
+        if a == b:
+            continue
+        block = np.minimum(cost[np.ix_(members[a], members[b])], 2.0)
+        if block.mean() >= merge_mean_cost:
+            continue
+        members[a].extend(members[b])
+        for i in members.pop(b):
+            label[i] = a
+    return [sorted(m) for m in members.values()]
+
+
+def partition(scene: Scene, params: PartitionParams | None = None) -> list[frozenset[int]]:
+    """All tracks of ``scene`` as disjoint groups (singletons included), by track ID."""
+    params = params or PartitionParams()
+    if not scene.tracks:
+        return []
+    cost = pair_cost(pair_stats(scene, params), params)
+    ids = [tr.id for tr in scene.tracks]
+    return [frozenset(ids[i] for i in grp) for grp in cluster(cost, params.merge_mean_cost)]

@@ -1,0 +1,140 @@
+"""VLM backend for any OpenAI-compatible chat-completions server, through the openai SDK.
+
+One client serves OpenAI, Gemini's OpenAI endpoint, vLLM, Ollama, llama.cpp's server and
+LM Studio: only ``base_url``, ``model`` and the *name* of the environment variable that
+holds the key differ, and those come from the run config. The SDK's defaults suit a chat
+app, not a robot (a 600 s timeout and 2 retries): here the timeout is short and there is
+at most one retry, because a late answer is worth nothing and the worker falls back to the
+geometric reasoner meanwhile. The key is read from the environment when the client is
+made and handed only to the SDK; it is never logged, printed or kept in a repr.
+"""
+
+from __future__ import annotations
+
+import base64
+import os
+from typing import Any
+
+from bt_companion.errors import ConfigError
+from bt_companion.reasoning.vlm import TransportError, VlmRequest
+
+RESPONSE_FORMATS = ("json_schema", "json_object", "none")
+
+
+class OpenAIBackend:
+    """Chat completions with the picture as a base64 PNG data URL and a JSON-schema answer.
+
+    ``response_format``: ``json_schema`` (structured output, reasoning first; OpenAI, vLLM,
+    Ollama, llama.cpp, LM Studio, Gemini's endpoint), ``json_object`` for servers that only
+    know JSON mode, ``none`` for servers that know neither (the prompt still asks for JSON
+    and the parser is strict either way). ``http_client`` is for tests and proxies.
+    """
+
+    def __init__(
+        self,
+        *,
+        base_url: str | None,
+        model: str,
+        api_key_env: str | None = None,
+        timeout_s: float = 2.5,
+        max_retries: int = 1,
+        temperature: float = 0.0,
+        max_tokens: int = 1024,
+        response_format: str = "json_schema",
+        http_client: Any = None,
+    ) -> None:
+        import openai  # optional dependency (extra "vlm"): imported only when used
+
+        if not model:
+            raise ConfigError("openai backend: 'model' is required")
+        if not 0 <= max_retries <= 1:
+            raise ConfigError(f"openai backend: max_retries must be 0 or 1, got {max_retries}")
+        if not timeout_s > 0:
+            raise ConfigError(f"openai backend: timeout_s must be > 0, got {timeout_s}")
+        if response_format not in RESPONSE_FORMATS:
+            raise ConfigError(
+                f"openai backend: response_format must be one of {list(RESPONSE_FORMATS)}, got {response_format!r}"
+            )
+        if api_key_env:
+            key = os.environ.get(api_key_env)
+            if not key:
+                raise ConfigError(f"openai backend: environment variable {api_key_env} (the API key) is not set")
+        else:
+            # Local servers (vLLM, Ollama, llama.cpp) ignore the key but the SDK wants one; an
+            # explicit dummy also stops the SDK from falling back to OPENAI_API_KEY silently.
+            key = "EMPTY"
+        self.model = model
+        self.base_url = base_url
+        self.api_key_env = api_key_env
+        self.name = f"openai:{model}"
+        self._temperature = temperature
+        self._max_tokens = max_tokens
+        self._response_format = response_format
+        self._errors = (openai.APIError, openai.OpenAIError)
+        self._secret = key if api_key_env else None
+        self._client = openai.OpenAI(
+            api_key=key,
+            base_url=base_url,
+            timeout=timeout_s,
+            max_retries=max_retries,
+            http_client=http_client,
+        )
+
+    def __repr__(self) -> str:
+        return f"OpenAIBackend(model={self.model!r}, base_url={self.base_url!r}, api_key_env={self.api_key_env!r})"
+
+    def _format(self, request: VlmRequest) -> dict[str, Any] | None:
+        if self._response_format == "json_schema":
+            return {
+                "type": "json_schema",
+                "json_schema": {"name": request.schema_name, "schema": request.schema, "strict": True},
+            }
+        if self._response_format == "json_object":
+            return {"type": "json_object"}
+        return None
+
+    def build_messages(self, request: VlmRequest) -> list[dict[str, Any]]:
+        """System text, then the user's text and the image as a ``data:image/png;base64`` URL."""
+        url = "data:image/png;base64," + base64.b64encode(request.image_png).decode("ascii")
+        return [
+            {"role": "system", "content": request.system},
+            {
+                "role": "user",
+                "content": [
+                    {"type": "text", "text": request.user},
+                    {"type": "image_url", "image_url": {"url": url}},
+                ],
+            },
+        ]
+
+    def complete(self, request: VlmRequest) -> str:
+        kwargs: dict[str, Any] = {
+            "model": self.model,
+            "messages": self.build_messages(request),
+            "temperature": self._temperature,
+            "max_tokens": self._max_tokens,
+        }
+        fmt = self._format(request)
+        if fmt is not None:
+            kwargs["response_format"] = fmt
+        try:
+            completion = self._client.chat.completions.create(**kwargs)
+        except self._errors as exc:
+            raise TransportError(f"{type(exc).__name__}: {_short(_scrub(str(exc), self._secret))}") from None
+        choices = getattr(completion, "choices", None)
+        if not choices:
+            raise TransportError("the server answered with no choices")
+        return choices[0].message.content or ""
+
+    def close(self) -> None:
+        self._client.close()
+
+
+def _scrub(text: str, secret: str | None) -> str:
+    """Remove the key from a server's error text (some servers echo what they were sent)."""
+    return text.replace(secret, "***") if secret else text
+
+
+def _short(text: str, n: int = 200) -> str:
+    one = " ".join(text.split())
+    return one if len(one) <= n else one[: n - 3] + "..."

@@ -1,0 +1,275 @@
+"""Reasoner profiles: the run config's ``reasoners:`` mapping, resolved and built.
+
+A skill's ``reasoner:`` parameter names a profile (``vlm``, ``local``, ``offline``), so a
+tree never holds a URL, a model name or a key (DESIGN.md, Reasoners contract)::
+
+    reasoners:
+      vlm:     {backend: openai, base_url: "https://...", model: gemini-2.5-flash-lite,
+                api_key_env: GEMINI_API_KEY, timeout_s: 2.5}
+      local:   {backend: openai, base_url: "http://127.0.0.1:8000/v1", model: Qwen/Qwen2.5-VL-7B-Instruct}
+      offline: {backend: geometric}
+
+With no ``reasoners:`` section, ``vlm`` resolves to ``offline`` (the geometric reasoner)
+and says so once in the log: the project runs offline by default.
+
+Besides the backend's own options, every profile may set how the worker treats it:
+``deadline_s`` (abandon a request after this), ``max_age_s`` (use an answer while it is at
+most this old), ``period_s`` (how often the skills re-ask) and ``latency`` (a latency model
+in sim time, for the sim only)::
+
+    latency: 1.12                                    # fixed seconds
+    latency: {fixed_s: 1.12}
+    latency: {dist: lognormal, mean_s: 1.12, std_s: 0.3}
+    latency: {dist: normal, mean_s: 1.12, std_s: 0.3, min_s: 0.2}
+    latency: {dist: uniform, low_s: 0.8, high_s: 1.6}
+    latency: {paper: gemini-2.5-flash-lite}          # the paper's mean, lognormal with cv 0.25
+
+The paper reports only mean latencies; the coefficient of variation 0.25 of the ``paper``
+presets is our assumption (network VLM latencies are right-skewed, hence lognormal).
+"""
+
+from __future__ import annotations
+
+import logging
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from bt_companion.errors import ConfigError
+
+log = logging.getLogger(__name__)
+
+BACKENDS = ("geometric", "openai", "gemini", "transformers")
+DEFAULT_PROFILE = "offline"
+
+# Mean VLM latencies of the paper (s): 30 scenes, 5-10 people.
+PAPER_LATENCY_S = {
+    "gemini-2.5-flash": 2.97,
+    "gpt-4.1": 3.89,
+    "gemini-2.5-flash-lite": 1.12,
+    "gpt-4.1-mini": 1.35,
+    "qwen2.5-vl-7b": 0.7,
+}
+PAPER_LATENCY_CV = 0.25
+
+# Options each backend's constructor takes (beyond the worker keys below).
+_BACKEND_KEYS: dict[str, tuple[str, ...]] = {
+    "geometric": ("params",),
+    "openai": ("base_url", "model", "api_key_env", "timeout_s", "max_retries", "temperature",
+               "max_tokens", "response_format", "image_px"),
+    "gemini": ("base_url", "model", "api_key_env", "timeout_s", "max_retries", "temperature",
+               "max_tokens", "image_px"),
+    "transformers": ("model_path", "device", "dtype", "max_new_tokens", "max_pixels", "min_pixels", "image_px"),
+}
+_WORKER_KEYS = ("backend", "deadline_s", "max_age_s", "period_s", "latency", "seed")
+
+_logged_defaults: set[str] = set()
+
+
+@dataclass(frozen=True)
+class LatencyModel:
+    """A latency in sim time per request: fixed, or drawn from a distribution."""
+
+    dist: str = "fixed"
+    mean_s: float = 0.0
+    std_s: float = 0.0
+    low_s: float = 0.0
+    high_s: float = 0.0
+    min_s: float = 0.0
+
+    def sample(self, rng: np.random.Generator) -> float:
+        if self.dist == "fixed":
+            value = self.mean_s
+        elif self.dist == "normal":
+            value = rng.normal(self.mean_s, self.std_s)
+        elif self.dist == "lognormal":
+            # Parameters of the underlying normal that give this mean and std.
+            sigma2 = math.log(1.0 + (self.std_s / self.mean_s) ** 2)
+            value = rng.lognormal(math.log(self.mean_s) - sigma2 / 2.0, math.sqrt(sigma2))
+        elif self.dist == "uniform":
+            value = rng.uniform(self.low_s, self.high_s)
+        else:  # guarded by from_config
+            raise ValueError(f"unknown latency distribution {self.dist!r}")
+        return max(self.min_s, float(value))
+
+    @property
+    def mean(self) -> float:
+        """The model's mean (ignoring the ``min_s`` floor), for defaults and reports."""
+        return (self.low_s + self.high_s) / 2.0 if self.dist == "uniform" else self.mean_s
+
+    @classmethod
+    def from_config(cls, value: Any, where: str) -> LatencyModel:
+        """Build from a profile's ``latency:`` value; ConfigError names ``where``."""
+
+        def num(key: str, v: Any, positive: bool = False) -> float:
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise ConfigError(f"{where}: latency {key} must be a number >= 0, got {v!r}")
+            if positive and v <= 0:
+                raise ConfigError(f"{where}: latency {key} must be > 0, got {v!r}")
+            return float(v)
+
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return cls(dist="fixed", mean_s=num("seconds", value))
+        if not isinstance(value, Mapping):
+            raise ConfigError(f"{where}: latency must be seconds or a mapping, got {value!r}")
+        value = dict(value)
+        if "paper" in value:
+            if set(value) != {"paper"}:
+                raise ConfigError(f"{where}: latency 'paper' takes no other keys, got {sorted(value)}")
+            model = str(value["paper"]).lower()
+            if model not in PAPER_LATENCY_S:
+                raise ConfigError(f"{where}: latency paper model must be one of {sorted(PAPER_LATENCY_S)}, got {model!r}")
+            mean = PAPER_LATENCY_S[model]
+            return cls(dist="lognormal", mean_s=mean, std_s=PAPER_LATENCY_CV * mean)
+        if "fixed_s" in value:
+            if set(value) != {"fixed_s"}:
+                raise ConfigError(f"{where}: latency 'fixed_s' takes no other keys, got {sorted(value)}")
+            return cls(dist="fixed", mean_s=num("fixed_s", value["fixed_s"]))
+        dist = value.get("dist")
+        allowed = {
+            "normal": {"dist", "mean_s", "std_s", "min_s"},
+            "lognormal": {"dist", "mean_s", "std_s", "min_s"},
+            "uniform": {"dist", "low_s", "high_s", "min_s"},
+        }
+        if dist not in allowed:
+            raise ConfigError(
+                f"{where}: latency needs fixed_s, paper, or dist one of {sorted(allowed)}; got {value!r}"
+            )
+        unknown = set(value) - allowed[dist]
+        if unknown:
+            raise ConfigError(f"{where}: latency {dist} does not take {sorted(unknown)}")
+        need = allowed[dist] - {"dist", "min_s"}
+        missing = need - set(value)
+        if missing:
+            raise ConfigError(f"{where}: latency {dist} needs {sorted(missing)}")
+        min_s = num("min_s", value.get("min_s", 0.0))
+        if dist == "uniform":
+            low, high = num("low_s", value["low_s"]), num("high_s", value["high_s"])
+            if high < low:
+                raise ConfigError(f"{where}: latency uniform needs low_s <= high_s, got {low} > {high}")
+            return cls(dist="uniform", low_s=low, high_s=high, min_s=min_s)
+        mean = num("mean_s", value["mean_s"], positive=dist == "lognormal")
+        return cls(dist=dist, mean_s=mean, std_s=num("std_s", value["std_s"]), min_s=min_s)
+
+
+@dataclass(frozen=True)
+class ReasonerProfile:
+    """A resolved profile: which backend with which options, and how the worker treats it."""
+
+    name: str
+    backend: str
+    options: dict[str, Any] = field(default_factory=dict)
+    latency: LatencyModel | None = None
+    deadline_s: float = 6.0
+    max_age_s: float = 5.0
+    period_s: float = 1.0
+    seed: int = 0
+    resolved_from: str | None = None
+
+    @property
+    def inline(self) -> bool:
+        """Fast offline backends run on the tick's thread (deterministic; a few ms)."""
+        return self.backend == "geometric"
+
+
+def _positive(profile: Mapping[str, Any], key: str, default: float, where: str) -> float:
+    v = profile.get(key, default)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+        raise ConfigError(f"{where}: {key} must be a number > 0, got {v!r}")
+    return float(v)
+
+
+def resolve_profile(config: Mapping[str, Any] | None, name: str) -> ReasonerProfile:
+    """The profile ``name`` from ``config["reasoners"]``; ConfigError says what is wrong and where.
+
+    Without a ``reasoners`` section, ``vlm`` and ``offline`` (and ``geometric``) resolve to
+    the geometric reasoner; ``vlm`` says so in the log once per process.
+    """
+    reasoners = (config or {}).get("reasoners")
+    if not reasoners:
+        if name in ("vlm", "offline", "geometric"):
+            if name == "vlm" and name not in _logged_defaults:
+                _logged_defaults.add(name)
+                log.warning("no 'reasoners' in the run config: reasoner 'vlm' resolves to 'offline' (geometric)")
+            return ReasonerProfile(
+                name=name, backend="geometric", deadline_s=1.0,
+                resolved_from=None if name != "vlm" else "offline (no reasoners config)",
+            )
+        raise ConfigError(f"reasoner profile '{name}' is not defined: the run config has no 'reasoners' section")
+    if not isinstance(reasoners, Mapping):
+        raise ConfigError(f"config 'reasoners' must be a mapping of profile names, got {type(reasoners).__name__}")
+    if name not in reasoners:
+        raise ConfigError(f"reasoner profile '{name}' is not defined in config 'reasoners' (defined: {sorted(reasoners)})")
+    profile = reasoners[name]
+    where = f"config reasoners.{name}"
+    if not isinstance(profile, Mapping):
+        raise ConfigError(f"{where}: must be a mapping, got {profile!r}")
+    backend = profile.get("backend")
+    if backend not in BACKENDS:
+        raise ConfigError(f"{where}: backend must be one of {list(BACKENDS)}, got {backend!r}")
+    allowed = set(_BACKEND_KEYS[backend]) | set(_WORKER_KEYS)
+    unknown = sorted(set(profile) - allowed)
+    if unknown:
+        raise ConfigError(f"{where}: unknown keys {unknown} for backend {backend}; allowed: {sorted(allowed)}")
+    options = {k: v for k, v in profile.items() if k in _BACKEND_KEYS[backend]}
+    if backend in ("openai", "gemini") and not options.get("model"):
+        raise ConfigError(f"{where}: backend {backend} needs 'model'")
+    if backend == "transformers" and not options.get("model_path"):
+        raise ConfigError(f"{where}: backend transformers needs 'model_path' (a local directory)")
+    if backend == "geometric" and not isinstance(options.get("params", {}), Mapping):
+        raise ConfigError(f"{where}: params must be a mapping")
+    latency = LatencyModel.from_config(profile["latency"], where) if "latency" in profile else None
+    if backend in ("openai", "gemini"):
+        timeout = _positive(profile, "timeout_s", 2.5, where)
+        retries = profile.get("max_retries", 1 if backend == "openai" else 0)
+        if retries not in (0, 1) or isinstance(retries, bool):
+            raise ConfigError(f"{where}: max_retries must be 0 or 1, got {retries!r}")
+        default_deadline = timeout * (1 + retries) + 0.5
+    elif backend == "transformers":
+        default_deadline = 6.0
+    else:
+        default_deadline = 1.0
+    if latency is not None:
+        # Leave room above the modelled mean, or every modelled answer would be "late".
+        default_deadline = max(default_deadline, 3.0 * latency.mean + 0.5)
+    seed = profile.get("seed", 0)
+    if not isinstance(seed, int) or isinstance(seed, bool):
+        raise ConfigError(f"{where}: seed must be an integer, got {seed!r}")
+    return ReasonerProfile(
+        name=name,
+        backend=backend,
+        options=options,
+        latency=latency,
+        deadline_s=_positive(profile, "deadline_s", default_deadline, where),
+        max_age_s=_positive(profile, "max_age_s", 5.0, where),
+        period_s=_positive(profile, "period_s", 1.0, where),
+        seed=seed,
+    )
+
+
+def build_reasoner(profile: ReasonerProfile) -> Any:
+    """Construct the profile's reasoner (a Reasoner); backends' SDKs are imported only here."""
+    opts = dict(profile.options)
+    if profile.backend == "geometric":
+        from bt_companion.reasoning.geometric import GeometricReasoner
+
+        return GeometricReasoner(**dict(opts.get("params", {})))
+    from bt_companion.reasoning.vlm import VlmReasoner
+
+    image_px = int(opts.pop("image_px", 768))
+    if profile.backend == "openai":
+        from bt_companion.reasoning.openai_backend import OpenAIBackend
+
+        backend: Any = OpenAIBackend(**opts)
+    elif profile.backend == "gemini":
+        from bt_companion.reasoning.gemini_backend import GeminiBackend
+
+        backend = GeminiBackend(**opts)
+    else:
+        from bt_companion.reasoning.transformers_backend import TransformersBackend
+
+        backend = TransformersBackend(**opts)
+    return VlmReasoner(backend, name=f"{profile.name}({backend.name})", image_px=image_px)

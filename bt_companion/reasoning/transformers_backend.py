@@ -1,0 +1,135 @@
+"""VLM backend for a local Qwen2.5-VL checkpoint, run with transformers (on a GPU when present).
+
+The paper's on-board model is Qwen2.5-VL-7B. This loads it from a local directory only
+(``local_files_only``: nothing is downloaded at run time) with
+``Qwen2_5_VLForConditionalGeneration``. transformers' ``AutoProcessor`` for Qwen needs
+torchvision, which does not import beside this torch, so the two halves of the processor
+are driven directly: the PIL image processor (``Qwen2VLImageProcessorPil``) turns the
+picture into patches and a (t, h, w) grid, and the prompt is written in Qwen's chat format
+with ``<|image_pad|>`` repeated once per merged patch, exactly what the processor would do.
+There is no constrained decoding here; the prompt states the JSON format and the parser is
+strict.
+"""
+
+from __future__ import annotations
+
+import io
+import logging
+from pathlib import Path
+from typing import Any
+
+from bt_companion.errors import ConfigError
+from bt_companion.reasoning.vlm import TransportError, VlmRequest
+
+log = logging.getLogger(__name__)
+
+IMAGE_TOKEN = "<|image_pad|>"
+VISION_START = "<|vision_start|>"
+VISION_END = "<|vision_end|>"
+
+
+def qwen_chat_prompt(system: str, user: str, n_image_tokens: int) -> str:
+    """Qwen2.5-VL's chat format with one image before the user's text, ready to generate."""
+    image = VISION_START + IMAGE_TOKEN * n_image_tokens + VISION_END
+    return (
+        f"<|im_start|>system\n{system}<|im_end|>\n"
+        f"<|im_start|>user\n{image}{user}<|im_end|>\n"
+        "<|im_start|>assistant\n"
+    )
+
+
+class TransformersBackend:
+    """Greedy generation with a local Qwen2.5-VL; ``device`` ``auto`` picks CUDA when present.
+
+    ``max_pixels`` bounds the image's size in the vision encoder (Qwen's own knob; the
+    default, 28*28*1024, keeps a 768 px picture near full resolution). ``dtype`` ``auto``
+    is bfloat16 on CUDA and float32 on the CPU.
+    """
+
+    def __init__(
+        self,
+        *,
+        model_path: str,
+        device: str = "auto",
+        dtype: str = "auto",
+        max_new_tokens: int = 512,
+        max_pixels: int = 28 * 28 * 1024,
+        min_pixels: int = 56 * 56,
+    ) -> None:
+        import torch
+        from transformers import AutoTokenizer, Qwen2_5_VLForConditionalGeneration
+        from transformers.models.qwen2_vl.image_processing_pil_qwen2_vl import Qwen2VLImageProcessorPil
+
+        path = Path(model_path).expanduser()
+        if not (path / "config.json").is_file():
+            raise ConfigError(f"transformers backend: {path} is not a model directory (no config.json)")
+        if device == "auto":
+            device = "cuda" if torch.cuda.is_available() else "cpu"
+        if dtype == "auto":
+            torch_dtype = torch.bfloat16 if device.startswith("cuda") else torch.float32
+        else:
+            try:
+                torch_dtype = getattr(torch, dtype)
+            except AttributeError:
+                raise ConfigError(f"transformers backend: unknown dtype {dtype!r}") from None
+        self.name = f"transformers:{path.name}"
+        self.device = device
+        self.max_new_tokens = max_new_tokens
+        self._torch = torch
+        self.tokenizer = AutoTokenizer.from_pretrained(str(path), local_files_only=True)
+        image_kwargs: dict[str, Any] = {"min_pixels": min_pixels, "max_pixels": max_pixels}
+        try:
+            self.image_processor = Qwen2VLImageProcessorPil.from_pretrained(
+                str(path), local_files_only=True, **image_kwargs
+            )
+        except OSError:
+            # A checkpoint saved without preprocessor_config.json: Qwen's defaults are the right ones.
+            self.image_processor = Qwen2VLImageProcessorPil(**image_kwargs)
+        self.model = Qwen2_5_VLForConditionalGeneration.from_pretrained(
+            str(path), local_files_only=True, dtype=torch_dtype
+        ).to(device)
+        self.model.eval()
+        for token in (IMAGE_TOKEN, VISION_START, VISION_END, "<|im_start|>", "<|im_end|>"):
+            if self.tokenizer.convert_tokens_to_ids(token) in (None, self.tokenizer.unk_token_id):
+                raise ConfigError(f"transformers backend: the tokenizer in {path} lacks Qwen's token {token}")
+        image_token_id = self.tokenizer.convert_tokens_to_ids(IMAGE_TOKEN)
+        if image_token_id != self.model.config.image_token_id:
+            raise ConfigError(
+                f"transformers backend: tokenizer's {IMAGE_TOKEN} is {image_token_id}, "
+                f"the model expects {self.model.config.image_token_id}"
+            )
+        self._merge = int(getattr(self.image_processor, "merge_size", 2))
+        self._eos = [self.tokenizer.convert_tokens_to_ids("<|im_end|>")]
+        if self.tokenizer.eos_token_id is not None:
+            self._eos.append(self.tokenizer.eos_token_id)
+        log.info("transformers backend: %s on %s (%s)", path, device, torch_dtype)
+
+    def encode(self, request: VlmRequest) -> dict[str, Any]:
+        """Model inputs for ``request``: token ids with the image's pad tokens, and its patches."""
+        from PIL import Image
+
+        image = Image.open(io.BytesIO(request.image_png)).convert("RGB")
+        vision = self.image_processor(images=[image], return_tensors="pt")
+        grid = vision["image_grid_thw"]
+        n_tokens = int(grid[0].prod().item()) // (self._merge**2)
+        text = qwen_chat_prompt(request.system, request.user, n_tokens)
+        ids = self.tokenizer(text, return_tensors="pt", add_special_tokens=False)
+        return {
+            "input_ids": ids["input_ids"].to(self.device),
+            "attention_mask": ids["attention_mask"].to(self.device),
+            "pixel_values": vision["pixel_values"].to(self.device, dtype=self.model.dtype),
+            "image_grid_thw": grid.to(self.device),
+        }
+
+    def complete(self, request: VlmRequest) -> str:
+        inputs = self.encode(request)
+        try:
+            with self._torch.inference_mode():
+                out = self.model.generate(
+                    **inputs, max_new_tokens=self.max_new_tokens, do_sample=False, eos_token_id=self._eos,
+                    pad_token_id=self._eos[0],
+                )
+        except (RuntimeError, ValueError) as exc:  # CUDA OOM, shape errors: no answer this time
+            raise TransportError(f"generate failed: {type(exc).__name__}: {str(exc)[:200]}") from None
+        new = out[0, inputs["input_ids"].shape[1]:]
+        return self.tokenizer.decode(new, skip_special_tokens=True)

@@ -1,0 +1,195 @@
+"""The VLM reasoner: render the picture, fill the prompt, ask a backend, parse strictly.
+
+Every VLM backend (openai, gemini, transformers) only has to turn (system text, user text,
+PNG, JSON schema) into answer text; this module does everything that must be the same for
+all of them, so their success rates compare the models, not the glue: the same images,
+the same prompts, the same schema with ``reasoning`` first (the model writes its chain of
+thought before committing to an answer), and the same strict parsing. A failed request
+or a rejected answer becomes an answer with ``error`` set, never an exception: the worker
+and the skills treat "no usable answer" as one case.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections import deque
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Protocol
+
+import numpy as np
+
+from bt_companion.model import Cell, Group, Scene
+from bt_companion.reasoning import render
+from bt_companion.reasoning.base import CellAnswer, GroupAnswer
+from bt_companion.reasoning.parse import AnswerRejected, RejectionCounter, parse_cell, parse_group
+from bt_companion.reasoning.prompts import format_ids, load_prompt
+from bt_companion.tree.clock import Clock, WallClock
+
+if TYPE_CHECKING:
+    from bt_companion.space import InteractionSpace
+
+log = logging.getLogger(__name__)
+
+
+class TransportError(Exception):
+    """A backend request failed (connection, timeout, HTTP status, SDK error).
+
+    Backends raise only this, with a message that never contains a credential.
+    """
+
+
+@dataclass(frozen=True)
+class VlmRequest:
+    """One question for a backend: texts, the picture as PNG bytes, and the answer schema."""
+
+    system: str
+    user: str
+    image_png: bytes
+    schema_name: str
+    schema: dict
+
+
+class VlmBackend(Protocol):
+    """The one thing a VLM backend does: answer a request with text (or raise TransportError)."""
+
+    name: str
+
+    def complete(self, request: VlmRequest) -> str: ...
+
+
+def group_schema(live_ids: list[int]) -> dict:
+    """JSON schema of the group answer; ``reasoning`` first so the model thinks before answering."""
+    items: dict = {"type": "integer"}
+    if live_ids:
+        items["enum"] = sorted(live_ids)
+    return {
+        "type": "object",
+        "properties": {
+            "reasoning": {"type": "string"},
+            "members": {"type": "array", "items": items},
+        },
+        "required": ["reasoning", "members"],
+        "additionalProperties": False,
+    }
+
+
+def cell_schema(n_rows: int, n_cols: int) -> dict:
+    """JSON schema of the cell answer, with the grid's bounds as limits."""
+    return {
+        "type": "object",
+        "properties": {
+            "reasoning": {"type": "string"},
+            "row": {"type": "integer", "minimum": 1, "maximum": n_rows},
+            "col": {"type": "integer", "minimum": 1, "maximum": n_cols},
+        },
+        "required": ["reasoning", "row", "col"],
+        "additionalProperties": False,
+    }
+
+
+class VlmReasoner:
+    """A Reasoner that asks a vision-language model through ``backend``.
+
+    It keeps the robot's recent positions from the scenes it is shown, so the group
+    picture can draw the robot's own path beside the people's (the paper's cue "who walks
+    with the robot"). ``clock`` times the requests (wall time by default; the sim's
+    latency model replaces it in the worker).
+    """
+
+    def __init__(
+        self,
+        backend: VlmBackend,
+        *,
+        name: str | None = None,
+        clock: Clock | None = None,
+        image_px: int = 768,
+        trail_s: float = 4.0,
+    ) -> None:
+        self.backend = backend
+        self.name = name or backend.name
+        self.clock = clock or WallClock()
+        self.image_px = image_px
+        self.trail_s = trail_s
+        self.rejections = RejectionCounter()
+        self._robot_trail: deque[tuple[float, float, float]] = deque(maxlen=64)
+        self._group_prompt = load_prompt("identify_group")
+        self._cell_prompt = load_prompt("select_cell")
+
+    # -- the two questions ------------------------------------------------------------
+    def identify_group(self, scene: Scene, previous: Group | None) -> GroupAnswer:
+        self._remember_robot(scene)
+        ids = sorted(scene.track_ids)
+        texts = self._group_prompt.render(
+            n_people=len(ids),
+            ids=format_ids(ids),
+            previous=format_ids(previous.members) if previous else "none (first question)",
+            t=f"{scene.t:.1f}",
+        )
+        image = render.render_group_image(
+            scene, robot_trail=self._trail(scene.t), size_px=self.image_px, trail_s=self.trail_s
+        )
+        request = VlmRequest(texts.system, texts.user, render.encode_png(image), "companion_group", group_schema(ids))
+        t0 = self.clock.now()
+        try:
+            text = self.backend.complete(request)
+            parsed = parse_group(text, scene.track_ids, scene.t)
+        except (TransportError, AnswerRejected) as exc:
+            return GroupAnswer(
+                group=None, reasoning="", latency_s=self.clock.now() - t0, backend=self.name, t=scene.t,
+                prompt_version=texts.version, error=self._failed("identify_group", exc),
+            )
+        self.rejections.accept()
+        return GroupAnswer(
+            group=parsed.group, reasoning=parsed.reasoning, latency_s=self.clock.now() - t0,
+            backend=self.name, t=scene.t, prompt_version=texts.version,
+        )
+
+    def select_cell(
+        self, scene: Scene, group: Group, space: InteractionSpace, previous: Cell | None
+    ) -> CellAnswer:
+        self._remember_robot(scene)
+        texts = self._cell_prompt.render(
+            N=space.n_cols,
+            M=space.n_rows,
+            members=format_ids(group.members),
+            previous=f"row {previous.row}, column {previous.col}" if previous else "none (first question)",
+            t=f"{scene.t:.1f}",
+        )
+        image = render.render_space_image(scene, group, space, previous=previous)
+        request = VlmRequest(
+            texts.system, texts.user, render.encode_png(image), "companion_cell",
+            cell_schema(space.n_rows, space.n_cols),
+        )
+        t0 = self.clock.now()
+        try:
+            text = self.backend.complete(request)
+            parsed = parse_cell(text, space)
+        except (TransportError, AnswerRejected) as exc:
+            return CellAnswer(
+                cell=None, reasoning="", latency_s=self.clock.now() - t0, backend=self.name, t=scene.t,
+                prompt_version=texts.version, error=self._failed("select_cell", exc),
+            )
+        self.rejections.accept()
+        return CellAnswer(
+            cell=parsed.cell, reasoning=parsed.reasoning, latency_s=self.clock.now() - t0,
+            backend=self.name, t=scene.t, prompt_version=texts.version,
+        )
+
+    # -- helpers ------------------------------------------------------------------------
+    def _failed(self, question: str, exc: Exception) -> str:
+        if isinstance(exc, AnswerRejected):
+            reason, detail = exc.reason, exc.detail
+        else:
+            reason, detail = "transport", str(exc)
+        self.rejections.reject(reason)
+        log.warning("%s %s: answer not used (%s: %s)", self.name, question, reason, detail)
+        return f"{reason}: {detail}"
+
+    def _remember_robot(self, scene: Scene) -> None:
+        r = scene.robot
+        if not self._robot_trail or scene.t > self._robot_trail[-1][0]:
+            self._robot_trail.append((scene.t, r.x, r.y))
+
+    def _trail(self, t: float) -> np.ndarray:
+        rows = [p for p in self._robot_trail if t - self.trail_s <= p[0] <= t]
+        return np.array(rows, dtype=float).reshape(-1, 3)

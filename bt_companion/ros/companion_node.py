@@ -1,0 +1,194 @@
+"""``ros2 run bt_companion companion``: the companion tree on a real robot, through rclpy.
+
+The node is the ROS implementation of RobotIO: it keeps the newest LiDAR cloud and
+odometry from its subscriptions, publishes body-frame Twist commands, and ticks the
+tree on ROS time (so it follows /clock under ``use_sim_time``). Diagnostics carry the
+tick timing and the fallback in force, so an operator sees when the VLM is not in use.
+
+Parameters (``--ros-args -p name:=value``):
+  tree         tree file or installed tree name             (default: companion)
+  config       YAML run config with a ``reasoners:`` mapping (default: none -> offline)
+  reasoner     profile that ``vlm`` resolves to               (default: from config)
+  rate_hz      tick rate                                      (default: 10.0)
+  sensor_x/y/z/yaw   LiDAR mount on the base                  (default: 0, 0, 0.4, 0)
+Topics: subscribes ``points`` (sensor_msgs/PointCloud2), ``odom`` (nav_msgs/Odometry);
+publishes ``cmd_vel`` (geometry_msgs/Twist), ``/diagnostics``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import threading
+from collections.abc import Sequence
+from typing import Any
+
+from bt_companion.io import SensorExtrinsic, SensorFrame
+from bt_companion.model import RobotState, VelocityCommand
+
+USAGE = __doc__
+
+
+class RosRobotIO:
+    """RobotIO over rclpy subscriptions and a publisher; callbacks only store the newest data."""
+
+    def __init__(self, node: Any, extrinsic: SensorExtrinsic) -> None:
+        from geometry_msgs.msg import Twist
+        from nav_msgs.msg import Odometry
+        from rclpy.qos import qos_profile_sensor_data
+        from sensor_msgs.msg import PointCloud2
+
+        from bt_companion.ros import convert
+
+        self._node = node
+        self._convert = convert
+        self._twist_type = Twist
+        self._extrinsic = extrinsic
+        self._lock = threading.Lock()
+        self._points = None
+        self._points_t: float | None = None
+        self._robot = RobotState(t=0.0, x=0.0, y=0.0, yaw=0.0)
+        self._pub = node.create_publisher(Twist, "cmd_vel", 10)
+        node.create_subscription(PointCloud2, "points", self._on_points, qos_profile_sensor_data)
+        node.create_subscription(Odometry, "odom", self._on_odom, 20)
+
+    def _on_points(self, msg: Any) -> None:
+        try:
+            xyz = self._convert.pointcloud2_to_xyz(msg)
+        except self._convert.MessageError as exc:
+            self._node.get_logger().warning(f"dropped cloud: {exc}", throttle_duration_sec=5.0)
+            return
+        with self._lock:
+            self._points, self._points_t = xyz, self._convert.stamp_to_seconds(msg.header.stamp)
+
+    def _on_odom(self, msg: Any) -> None:
+        try:
+            state = self._convert.odometry_to_state(msg)
+        except self._convert.MessageError as exc:
+            self._node.get_logger().warning(f"dropped odometry: {exc}", throttle_duration_sec=5.0)
+            return
+        with self._lock:
+            self._robot = state
+
+    def read(self) -> SensorFrame:
+        now = self._node.get_clock().now().nanoseconds * 1e-9
+        with self._lock:
+            return SensorFrame(t=now, robot=self._robot, points=self._points, points_t=self._points_t,
+                               extrinsic=self._extrinsic, mode="ros")
+
+    def command(self, cmd: VelocityCommand) -> None:
+        self._pub.publish(self._convert.command_to_twist(cmd, self._twist_type))
+
+
+class RosClock:
+    """ROS time (sim time under use_sim_time); waiting spins the node so callbacks run."""
+
+    def __init__(self, node: Any, executor: Any) -> None:
+        self._node = node
+        self._executor = executor
+
+    def now(self) -> float:
+        return self._node.get_clock().now().nanoseconds * 1e-9
+
+    def sleep_until(self, t: float) -> None:
+        while True:
+            remaining = t - self.now()
+            if remaining <= 0:
+                return
+            self._executor.spin_once(timeout_sec=min(remaining, 0.05))
+
+
+def _parse_args(argv: Sequence[str]) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog="companion", description=USAGE,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--duration-s", type=float, default=None, help="stop after this long (ROS time)")
+    own, _ros = [], []
+    args = list(argv)
+    if "--ros-args" in args:  # everything after --ros-args belongs to rclpy
+        i = args.index("--ros-args")
+        own, _ros = args[:i], args[i:]
+    else:
+        own = args
+    return parser.parse_args(own)
+
+
+def _load_config(path: str) -> dict[str, Any]:
+    from bt_companion.errors import UserError
+    from bt_companion.yamlsrc import load_yaml
+
+    if not path:
+        return {}
+    doc = load_yaml(path)
+    if not isinstance(doc, dict):
+        raise UserError(f"{path}: a run config must be a mapping (with 'reasoners:')")
+    return dict(doc)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    args = _parse_args(argv)
+    import rclpy
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from rclpy.executors import SingleThreadedExecutor
+
+    from bt_companion.errors import UserError
+    from bt_companion.tree import Context, Runtime, load_tree
+
+    rclpy.init(args=[sys.argv[0], *argv])
+    node = rclpy.create_node("companion")
+    try:
+        params = {
+            "tree": node.declare_parameter("tree", "companion").value,
+            "config": node.declare_parameter("config", "").value,
+            "reasoner": node.declare_parameter("reasoner", "").value,
+            "rate_hz": float(node.declare_parameter("rate_hz", 10.0).value),
+        }
+        extrinsic = SensorExtrinsic(*(float(node.declare_parameter(f"sensor_{k}", d).value)
+                                      for k, d in (("x", 0.0), ("y", 0.0), ("z", 0.4), ("yaw", 0.0))))
+        config = _load_config(params["config"])
+        if params["reasoner"]:
+            config["vlm_profile"] = params["reasoner"]
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        tree = load_tree(params["tree"])
+        io = RosRobotIO(node, extrinsic)
+        runtime = Runtime(tree=tree, context=Context(io=io, clock=RosClock(node, executor), config=config),
+                          rate_hz=params["rate_hz"])
+        diagnostics = node.create_publisher(DiagnosticArray, "/diagnostics", 1)
+
+        def publish_diagnostics(rt: Runtime) -> None:
+            if rt.stats.ticks % max(1, int(params["rate_hz"])):
+                return
+            status = DiagnosticStatus(name="bt_companion: tree", hardware_id="companion")
+            fallback = Runtime.blackboard_get("/fallback", "none")
+            status.level = DiagnosticStatus.OK if fallback in ("none", None) else DiagnosticStatus.WARN
+            status.message = f"tree {tree.name}: {rt.root.status.value}; fallback: {fallback}"
+            s = rt.stats
+            status.values = [KeyValue(key="tick_ms_p50", value=f"{s.tick_ms_p50:.2f}"),
+                             KeyValue(key="tick_ms_p95", value=f"{s.tick_ms_p95:.2f}"),
+                             KeyValue(key="overruns", value=str(s.overruns)),
+                             KeyValue(key="fallback", value=str(fallback))]
+            msg = DiagnosticArray(status=[status])
+            msg.header.stamp = node.get_clock().now().to_msg()
+            diagnostics.publish(msg)
+
+        runtime.post_tick.append(publish_diagnostics)
+        node.get_logger().info(f"companion: tree '{tree.name}' from {tree.source} at {params['rate_hz']} Hz")
+        try:
+            runtime.run(duration_s=args.duration_s)
+        finally:
+            io.command(VelocityCommand.zero())
+    except UserError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        return 0
+    finally:
+        node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,89 @@
+"""ROS message <-> bt_companion data, with every untrusted field checked.
+
+Kept apart from the node so it can be tested with messages built in a test, without
+a ROS graph. A message that does not make sense raises ``MessageError`` naming the
+field and value; the node logs it (throttled) and drops the message.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+from bt_companion.model import RobotState, VelocityCommand
+
+_FLOAT32 = 7  # sensor_msgs/PointField.FLOAT32
+_FLOAT64 = 8
+
+
+class MessageError(ValueError):
+    """A ROS message is malformed; the text names the field and the value."""
+
+
+def stamp_to_seconds(stamp: Any) -> float:
+    return float(stamp.sec) + 1e-9 * float(stamp.nanosec)
+
+
+def pointcloud2_to_xyz(msg: Any, max_points: int = 2_000_000) -> np.ndarray:
+    """(N, 3) float32 x, y, z of a PointCloud2; non-finite points dropped.
+
+    Only the ``x``, ``y``, ``z`` fields are read (FLOAT32 or FLOAT64, any offset, either
+    endianness), so clouds with intensity, ring or time fields work unchanged.
+    """
+    fields = {f.name: f for f in msg.fields}
+    for name in ("x", "y", "z"):
+        if name not in fields:
+            raise MessageError(f"PointCloud2.fields: no '{name}' field (have {sorted(fields)})")
+        if fields[name].datatype not in (_FLOAT32, _FLOAT64):
+            raise MessageError(f"PointCloud2.fields['{name}'].datatype: {fields[name].datatype} is not FLOAT32/64")
+    n = int(msg.width) * int(msg.height)
+    step = int(msg.point_step)
+    if n == 0:
+        return np.zeros((0, 3), dtype=np.float32)
+    if n > max_points:
+        raise MessageError(f"PointCloud2: {n} points exceeds the limit of {max_points}")
+    if step <= 0:
+        raise MessageError(f"PointCloud2.point_step: {step} must be > 0")
+    data = memoryview(msg.data).cast("B") if not isinstance(msg.data, (bytes, bytearray)) else msg.data
+    if int(msg.row_step) * int(msg.height) < n * step or len(data) < n * step:
+        raise MessageError(f"PointCloud2.data: {len(data)} bytes, need {n * step} for {n} points of {step} bytes")
+    raw = np.frombuffer(data, dtype=np.uint8, count=n * step).reshape(n, step)
+    endian = ">" if msg.is_bigendian else "<"
+    out = np.empty((n, 3), dtype=np.float32)
+    for i, name in enumerate(("x", "y", "z")):
+        f = fields[name]
+        size = 4 if f.datatype == _FLOAT32 else 8
+        if f.offset + size > step:
+            raise MessageError(f"PointCloud2.fields['{name}'].offset: {f.offset} + {size} exceeds point_step {step}")
+        dtype = np.dtype(f"{endian}f{size}")
+        out[:, i] = raw[:, f.offset:f.offset + size].copy().view(dtype).ravel()
+    return out[np.isfinite(out).all(axis=1)]
+
+
+def odometry_to_state(msg: Any) -> RobotState:
+    """Pose (yaw from the quaternion) and body-frame twist of a nav_msgs/Odometry."""
+    p = msg.pose.pose.position
+    q = msg.pose.pose.orientation
+    v = msg.twist.twist
+    values = {"pose.position.x": p.x, "pose.position.y": p.y, "orientation.x": q.x, "orientation.y": q.y,
+              "orientation.z": q.z, "orientation.w": q.w, "twist.linear.x": v.linear.x,
+              "twist.linear.y": v.linear.y, "twist.angular.z": v.angular.z}
+    for name, value in values.items():
+        if not math.isfinite(value):
+            raise MessageError(f"Odometry.{name}: {value} is not finite")
+    norm = math.sqrt(q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w)
+    if norm < 1e-6:
+        raise MessageError("Odometry.pose.pose.orientation: zero quaternion")
+    yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+    return RobotState(t=stamp_to_seconds(msg.header.stamp), x=p.x, y=p.y, yaw=yaw,
+                      vx=v.linear.x, vy=v.linear.y, wz=v.angular.z)
+
+
+def command_to_twist(cmd: VelocityCommand, twist_type: Any) -> Any:
+    twist = twist_type()
+    twist.linear.x = float(cmd.vx)
+    twist.linear.y = float(cmd.vy)
+    twist.angular.z = float(cmd.wz)
+    return twist

@@ -1,0 +1,31 @@
+"""The Context handed to every skill's setup: the only route from a skill to middleware."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from bt_companion.io import RobotIO
+from bt_companion.tree.clock import Clock
+
+
+@dataclass
+class Context:
+    """What a skill may use besides its ports.
+
+    ``io`` is the robot (sim or ROS), ``clock`` the run's time base and ``config`` the
+    run configuration (e.g. ``config["reasoners"]`` profiles), so a tree file never
+    holds a URL, a model name or a key. ``services`` is a per-run cache for objects
+    several skills share (one reasoner worker per profile, say), keyed by name.
+    """
+
+    io: RobotIO | None
+    clock: Clock
+    config: dict[str, Any] = field(default_factory=dict)
+    services: dict[str, Any] = field(default_factory=dict)
+
+    def service(self, key: str, factory: Any) -> Any:
+        """Return the shared object under ``key``, making it with ``factory()`` once."""
+        if key not in self.services:
+            self.services[key] = factory()
+        return self.services[key]

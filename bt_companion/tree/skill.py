@@ -1,0 +1,209 @@
+"""The base class of every plugin skill, and the declaration of its parameters.
+
+A skill is a py_trees 2.6 ``BehaviourWithPorts`` that also declares its constructor
+parameters (``PARAMETERS``) with a type, a default and a one-line description. The
+declaration lets the YAML loader check a tree before anything is built, lets
+``bt-companion skills`` list every skill, and gives editors a JSON schema, all from one
+source of truth in the skill's own module.
+
+Lifecycle (py_trees' own, plus a context):
+  ``__init__(name=..., **params)``  parameters validated, nothing else
+  ``setup_ports(...)``              done by the loader: ports wired to blackboard keys
+  ``setup(context=...)``            once per run; calls ``on_setup(context)``
+  ``initialise / update / terminate`` every activation, as in py_trees
+  ``shutdown()``                    once, at the end; calls ``on_shutdown()``
+"""
+
+from __future__ import annotations
+
+import difflib
+import math
+from dataclasses import dataclass
+from types import SimpleNamespace
+from typing import Any, ClassVar
+
+import py_trees
+from py_trees.ports import BehaviourWithPorts, PortInformation
+
+from bt_companion.tree.context import Context
+
+
+class _Required:
+    """Sentinel for a parameter with no default."""
+
+    def __repr__(self) -> str:
+        return "<required>"
+
+
+REQUIRED: Any = _Required()
+
+
+class ParamError(ValueError):
+    """A skill parameter is unknown, missing or of the wrong type; the message says which."""
+
+
+@dataclass(frozen=True)
+class Param:
+    """One constructor parameter of a skill: its type, default and a one-line description.
+
+    ``type`` is one of bool, int, float, str, list, dict. An int is accepted for a float
+    parameter (YAML writes ``1`` for ``1.0``); nothing else is coerced, so a typo such
+    as ``"0.5"`` for a float is an error at load time rather than a surprise at run time.
+    """
+
+    type: type
+    default: Any = REQUIRED
+    description: str = ""
+    choices: tuple[Any, ...] | None = None
+    minimum: float | None = None
+    maximum: float | None = None
+    nullable: bool = False
+
+    @property
+    def required(self) -> bool:
+        return self.default is REQUIRED
+
+    def convert(self, name: str, value: Any) -> Any:
+        """Return ``value`` as this parameter's type, or raise ParamError saying why not."""
+        if value is None:
+            if self.nullable:
+                return None
+            raise ParamError(f"parameter '{name}' may not be null (expected {self.type.__name__})")
+        converted = _convert_literal(value, self.type)
+        if converted is _NO_CONVERSION:
+            raise ParamError(
+                f"parameter '{name}' expects {self.type.__name__}, got {type(value).__name__} {value!r}"
+            )
+        if self.choices is not None and converted not in self.choices:
+            raise ParamError(
+                f"parameter '{name}' must be one of {list(self.choices)}, got {value!r}"
+            )
+        if isinstance(converted, (int, float)) and not isinstance(converted, bool):
+            if not math.isfinite(float(converted)):
+                raise ParamError(f"parameter '{name}' must be finite, got {value!r}")
+            if self.minimum is not None and converted < self.minimum:
+                raise ParamError(f"parameter '{name}' must be >= {self.minimum}, got {value!r}")
+            if self.maximum is not None and converted > self.maximum:
+                raise ParamError(f"parameter '{name}' must be <= {self.maximum}, got {value!r}")
+        return converted
+
+
+_NO_CONVERSION: Any = object()
+
+
+def _convert_literal(value: Any, target: Any) -> Any:
+    """Convert a YAML literal to ``target``; ``_NO_CONVERSION`` when it does not fit.
+
+    Shared by parameters and by literal port values, so both follow one rule.
+    """
+    if target is Any or target is object:
+        return value
+    if target is bool:
+        return value if isinstance(value, bool) else _NO_CONVERSION
+    if target is int:
+        return value if isinstance(value, int) and not isinstance(value, bool) else _NO_CONVERSION
+    if target is float:
+        if isinstance(value, (int, float)) and not isinstance(value, bool):
+            return float(value)
+        return _NO_CONVERSION
+    if target is str:
+        return value if isinstance(value, str) else _NO_CONVERSION
+    if target is tuple:
+        return tuple(value) if isinstance(value, (list, tuple)) else _NO_CONVERSION
+    if target is list:
+        return list(value) if isinstance(value, (list, tuple)) else _NO_CONVERSION
+    if isinstance(target, type) and isinstance(value, target):
+        return value
+    return _NO_CONVERSION
+
+
+def convert_port_literal(value: Any, target: Any) -> Any:
+    """Public form of the literal rule for port values; raises ValueError when it does not fit."""
+    converted = _convert_literal(value, target)
+    if converted is _NO_CONVERSION:
+        name = getattr(target, "__name__", str(target))
+        raise ValueError(f"expects {name}, got {type(value).__name__} {value!r}")
+    return converted
+
+
+def did_you_mean(word: str, candidates: list[str] | tuple[str, ...] | set[str]) -> str:
+    """A ``" (did you mean 'x'?)"`` suffix for the closest candidate, or ``""``."""
+    close = difflib.get_close_matches(word, sorted(candidates), n=1, cutoff=0.6)
+    return f" (did you mean '{close[0]}'?)" if close else ""
+
+
+class Skill(BehaviourWithPorts):
+    """Base of every plugin skill: typed ports, declared parameters, a run context."""
+
+    PARAMETERS: ClassVar[dict[str, Param]] = {}
+
+    def __init__(self, name: str | None = None, **params: Any) -> None:
+        super().__init__(name=name or type(self).__name__)
+        self.params = SimpleNamespace(**self.validate_params(params))
+        self.context: Context | None = None
+
+    # -- declaration ---------------------------------------------------------------
+    @classmethod
+    def validate_params(cls, given: dict[str, Any]) -> dict[str, Any]:
+        """Check ``given`` against PARAMETERS; return every parameter with defaults filled."""
+        declared = cls.PARAMETERS
+        for key in given:
+            if key not in declared:
+                raise ParamError(f"unknown parameter '{key}'{did_you_mean(key, list(declared))}")
+        values: dict[str, Any] = {}
+        for key, spec in declared.items():
+            if key in given:
+                values[key] = spec.convert(key, given[key])
+            elif spec.required:
+                raise ParamError(f"missing required parameter '{key}' ({spec.description})")
+            else:
+                values[key] = spec.default
+        return values
+
+    @classmethod
+    def summary(cls) -> str:
+        """The first line of the class docstring: what ``bt-companion skills`` shows."""
+        doc = (cls.__doc__ or "").strip()
+        return doc.splitlines()[0] if doc else ""
+
+    # -- lifecycle -----------------------------------------------------------------
+    def setup(self, **kwargs: Any) -> None:
+        """Keep the run context and let the skill prepare with it (py_trees' setup)."""
+        context = kwargs.get("context")
+        if context is None:
+            raise RuntimeError(f"{self.name}: setup() needs context=Context(...)")
+        self.context = context
+        self.on_setup(context)
+
+    def on_setup(self, context: Context) -> None:
+        """Override: acquire what the skill needs from the context (io, clock, config)."""
+
+    def shutdown(self) -> None:
+        self.on_shutdown()
+
+    def on_shutdown(self) -> None:
+        """Override: release what ``on_setup`` acquired."""
+
+    # -- helpers -------------------------------------------------------------------
+    @property
+    def clock(self):
+        if self.context is None:
+            raise RuntimeError(f"{self.name}: used before setup(context=...)")
+        return self.context.clock
+
+    def read_input(self, port: str, default: Any = None) -> Any:
+        """``get_input`` that returns ``default`` instead of raising when no data is there yet.
+
+        Skills read ports every tick, and "nothing there yet" is an expected state at start
+        up, not an error; py_trees' ``get_input`` raises NoDataAvailable for it.
+        """
+        if not self.blackboard_client.exists(port):
+            info = self.input_ports()[port]
+            return info.default_value if info.has_default else default
+        try:
+            return self.get_input(port)
+        except py_trees.ports.NoDataAvailable:
+            return default
+
+
+__all__ = ["REQUIRED", "Param", "ParamError", "PortInformation", "Skill", "convert_port_literal", "did_you_mean"]

@@ -1,0 +1,184 @@
+"""A Livox MID-360-like 3D LiDAR by batched ray casts in pybullet.
+
+The MID-360 sees 360 deg around and -7 deg to +52 deg vertically, 0.1-40 m, at 10 Hz, with a
+non-repetitive pattern. Here a scan is N rays on a golden-ratio spiral over that band; each
+scan turns the spiral by the golden angle, so successive scans fill the gaps between earlier
+ones as the real sensor's rosette does. Ranges get Gaussian noise (2 cm). Points come back as
+an (K, 3) float32 cloud in the sensor frame (x forward, z up), K <= N (rays that return
+nothing are dropped, as a real driver drops them).
+
+Speed, and why the scan is still honest. pybullet's ``rayTestBatch`` costs about a
+microsecond a ray, most of it building one Python tuple per ray. Two exact shortcuts cut
+the number of rays it must cast, without changing a single point:
+1. The ground is the plane z = 0, so a ray that hits nothing else ends on it at a range
+   known in closed form; rays are cast only up to the ground and the ground point is computed.
+2. A ray that provably cannot hit any body is not cast: the walls are the bounds
+   rectangle (the exact horizontal distance to it along each ray, and the height the ray has
+   there, say whether it hits a wall or passes over); every other body (people, obstacles)
+   lies inside a vertical bounding cylinder, and a ray can only hit it if its azimuth is
+   within the cylinder's angular width, it reaches the cylinder's nearest distance, and it
+   is still below the cylinder's top there. Rays are kept sorted by azimuth, so the rays
+   within each body's width are found by binary search.
+Everything else is cast by Bullet against the real shapes. ``cull=False`` casts every ray
+to the ground or to full range; tests check both give the same cloud.
+
+Each call of ``rayTestBatch`` takes at most 16,000 rays: at 16,384 pybullet silently
+returns nothing for numpy input.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import pybullet as pb
+
+from bt_companion.sim.world import PERSON_HEIGHT_M, PERSON_RADIUS_M, World
+
+_BATCH = 16000
+_GOLDEN = 0.6180339887498949
+
+
+@dataclass(frozen=True)
+class LidarConfig:
+    """Sensor parameters (MID-360 defaults) and ray-casting options."""
+
+    points: int = 20000
+    rate_hz: float = 10.0
+    fov_down_deg: float = -7.0
+    fov_up_deg: float = 52.0
+    range_min_m: float = 0.1
+    range_max_m: float = 40.0
+    range_noise_m: float = 0.02
+    threads: int = 2
+    cull: bool = True
+
+
+class Lidar:
+    """Casts one scan at a time from a sensor pose in the world."""
+
+    def __init__(self, world: World, config: LidarConfig, rng: np.random.Generator) -> None:
+        if not 1 <= config.points <= 2_000_000:
+            raise ValueError(f"lidar points must be in 1..2e6, got {config.points}")
+        self.world = world
+        self.config = config
+        self.rng = rng
+        n = config.points
+        k = np.arange(n)
+        az = (k * _GOLDEN % 1.0) * 2 * math.pi
+        lo, hi = math.radians(config.fov_down_deg), math.radians(config.fov_up_deg)
+        el = lo + (hi - lo) * (k + 0.5) / n
+        order = np.argsort(az, kind="stable")
+        self._az = az[order]
+        self._el0 = el[order]
+        self._el_step = (hi - lo) / n
+        self.last_bodies = np.zeros(0, dtype=int)  # body hit by each returned point (-1: ground)
+        self.last_cast = 0  # rays Bullet cast for the last scan
+
+    def scan(self, x: float, y: float, z: float, yaw: float, scan_index: int, people_xy: np.ndarray) -> np.ndarray:
+        """One scan from a sensor at (x, y, z) with heading yaw; ``people_xy`` (P, 2) are present people."""
+        cfg = self.config
+        n = cfg.points
+        off = (scan_index * (1.0 - _GOLDEN) % 1.0) * 2 * math.pi
+        el = self._el0 + ((scan_index * 0.7548776662466927) % 1.0 - 0.5) * self._el_step
+        az_s = self._az + off  # sensor-frame azimuth (still sorted modulo the wrap)
+        az_w = az_s + yaw
+        ce, se = np.cos(el), np.sin(el)
+        ca, sa = np.cos(az_w), np.sin(az_w)
+        noise = self.rng.normal(0.0, cfg.range_noise_m, size=n)
+
+        # horizontal reach of each ray: full range, or where it meets the ground
+        reach = cfg.range_max_m * ce
+        down = se < 0
+        ground_h = np.full(n, np.inf)
+        ground_h[down] = z / np.tan(-el[down])
+        hits_ground = down & (ground_h <= reach)
+        reach = np.where(hits_ground, ground_h * (1.0 - 1e-5), reach)
+
+        if cfg.cull:
+            cast, reach = self._candidates(x, y, z, az_w, el, reach, people_xy, off + yaw)
+        else:
+            cast = np.ones(n, dtype=bool)
+
+        # a ray clipped at a wall before the ground ends on the wall, not on the ground
+        ground_ok = hits_ground & (reach >= ground_h * (1.0 - 2e-5))
+        slant = np.where(ground_ok, z / np.maximum(-se, 1e-12), np.inf)
+        body = np.full(n, -1, dtype=int)
+        idx = np.nonzero(cast)[0]
+        self.last_cast = len(idx)
+        if len(idx):
+            length = reach[idx] / ce[idx]
+            frm = np.empty((len(idx), 3))
+            frm[:, 0], frm[:, 1], frm[:, 2] = x, y, z
+            to = np.stack([x + ce[idx] * ca[idx] * length, y + ce[idx] * sa[idx] * length, z + se[idx] * length],
+                          axis=1)
+            for s in range(0, len(idx), _BATCH):
+                res = pb.rayTestBatch(frm[s:s + _BATCH], to[s:s + _BATCH], numThreads=cfg.threads,
+                                      physicsClientId=self.world.client)
+                uid = np.fromiter((r[0] for r in res), dtype=int, count=len(res))
+                frac = np.fromiter((r[2] for r in res), dtype=float, count=len(res))
+                sel = idx[s:s + _BATCH]
+                hit = uid >= 0
+                slant[sel[hit]] = frac[hit] * length[s:s + _BATCH][hit]
+                body[sel[hit]] = uid[hit]
+        r = slant + noise
+        keep = np.isfinite(slant) & (r >= cfg.range_min_m) & (r <= cfg.range_max_m)
+        r, el_k, az_k = r[keep], el[keep], az_s[keep]
+        self.last_bodies = body[keep]
+        pts = np.empty((len(r), 3), dtype=np.float32)
+        ce_k = np.cos(el_k)
+        pts[:, 0] = r * ce_k * np.cos(az_k)
+        pts[:, 1] = r * ce_k * np.sin(az_k)
+        pts[:, 2] = r * np.sin(el_k)
+        return pts
+
+    def _candidates(self, x: float, y: float, z: float, az_w: np.ndarray, el: np.ndarray, reach: np.ndarray,
+                    people_xy: np.ndarray, az_shift: float) -> tuple[np.ndarray, np.ndarray]:
+        """Which rays could hit a body, and each ray's reach clipped at the walls (see module doc)."""
+        geo = self.world.geometry
+        x0, x1, y0, y1 = geo.bounds
+        tan_el = np.tan(el)
+        ca, sa = np.cos(az_w), np.sin(az_w)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            tx = np.where(ca > 0, (x1 - x) / ca, np.where(ca < 0, (x0 - x) / ca, np.inf))
+            ty = np.where(sa > 0, (y1 - y) / sa, np.where(sa < 0, (y0 - y) / sa, np.inf))
+        t_wall = np.maximum(np.minimum(tx, ty), 0.0)
+        at_wall = t_wall < reach
+        z_wall = z + t_wall * tan_el
+        cast = at_wall & (z_wall <= geo.wall_height_m) & (z_wall >= 0.0)
+        reach = np.where(at_wall, np.where(cast, t_wall + 0.1, t_wall), reach)
+
+        circles = [geo.obstacle_circles]
+        tops = [geo.obstacle_tops]
+        if len(people_xy):
+            circles.append(np.column_stack([people_xy, np.full(len(people_xy), PERSON_RADIUS_M + 0.03)]))
+            tops.append(np.full(len(people_xy), PERSON_HEIGHT_M + 0.02))
+        circ = np.concatenate(circles, axis=0)
+        top = np.concatenate(tops)
+        n = len(self._az)
+        two_pi = 2 * math.pi
+        for (cx, cy, rho), h in zip(circ, top, strict=True):
+            dx, dy = cx - x, cy - y
+            dist = math.hypot(dx, dy)
+            if dist <= rho + 1e-3:
+                sel = np.arange(n)
+                r_min = 0.0
+            else:
+                hw = math.asin(rho / dist)
+                r_min = dist - rho
+                centre = (math.atan2(dy, dx) - az_shift) % two_pi  # in base-pattern azimuth
+                lo, hi = centre - hw, centre + hw
+                parts = []
+                for a, b in ((lo, hi), (lo + two_pi, hi + two_pi), (lo - two_pi, hi - two_pi)):
+                    a, b = max(a, 0.0), min(b, two_pi)
+                    if a < b:
+                        i0, i1 = np.searchsorted(self._az, [a, b])
+                        if i1 > i0:
+                            parts.append(np.arange(i0, i1))
+                if not parts:
+                    continue
+                sel = np.concatenate(parts) if len(parts) > 1 else parts[0]
+            ok = (reach[sel] >= r_min) & (z + r_min * tan_el[sel] <= h)
+            cast[sel[ok]] = True
+        return cast, reach

@@ -1,0 +1,225 @@
+"""One simulated episode: the world, the robot, the people, the sensor, the truth and the metrics.
+
+``advance_to(t)`` integrates from the current sim time to t in steps of at most
+``physics_dt``, split so that steps end exactly on the sensor's sample times (scans and
+oracle samples at 10 Hz are taken at t = k / rate_hz, whatever rate the tree ticks at). Each
+step: people walk (social force, seeing the robot where it is), the robot moves under its
+last command (a move into a wall or obstacle is refused: the base stops, and the contact is
+a collision), bodies are placed, contacts are tested, events change the ground truth, the
+metrics are updated, and when due a scan or oracle sample is taken.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from bt_companion.io import SensorExtrinsic, SensorFrame, sensor_pose_in_odom
+from bt_companion.model import RobotState, Track
+from bt_companion.sim.lidar import Lidar, LidarConfig
+from bt_companion.sim.metrics import EpisodeMetrics
+from bt_companion.sim.oracle import OracleConfig, OracleTracker
+from bt_companion.sim.people import People, SocialForceParams
+from bt_companion.sim.robot import BaseLimits, Robot
+from bt_companion.sim.scenario import COMPANION, Scenario, jitter
+from bt_companion.sim.world import PERSON_RADIUS_M, ROBOT_RADIUS_M, World
+
+PERCEPTION_MODES = ("lidar", "oracle")
+
+
+@dataclass(frozen=True)
+class SimConfig:
+    """How to simulate: perception mode, step length, sensor and oracle parameters."""
+
+    perception: str = "oracle"
+    physics_dt: float = 0.05
+    lidar: LidarConfig = field(default_factory=LidarConfig)
+    oracle: OracleConfig = field(default_factory=OracleConfig)
+    extrinsic: SensorExtrinsic = field(default_factory=lambda: SensorExtrinsic(z=0.4))
+    social_force: SocialForceParams = field(default_factory=SocialForceParams)
+    gui: bool = False
+
+
+class Simulation:
+    """A running episode; call ``close()`` (or use it as a context manager) to free pybullet."""
+
+    def __init__(self, scenario: Scenario, seed: int, config: SimConfig | None = None) -> None:
+        self.config = config or SimConfig()
+        if self.config.perception not in PERCEPTION_MODES:
+            raise ValueError(f"perception must be one of {PERCEPTION_MODES}, got {self.config.perception!r}")
+        self.seed = seed
+        self.nominal = scenario
+        streams = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(4)]
+        self.scenario = jitter(scenario, streams[0])
+        sc = self.scenario
+        self.ids = [p.id for p in sc.people]
+        self.world = World(sc, self.ids, gui=self.config.gui)
+        self.people = People(sc.people, self.world.geometry, self.config.social_force)
+        rs = sc.robot
+        limits = BaseLimits(max_speed_mps=rs.max_speed_mps, max_accel_mps2=rs.max_accel_mps2,
+                            max_yaw_rate_rps=rs.max_yaw_rate_rps)
+        self.robot = Robot(rs.start, limits, rs.odom_noise, streams[3])
+        self.lidar = Lidar(self.world, self.config.lidar, streams[1]) if self.config.perception == "lidar" else None
+        self.oracle = OracleTracker(self.ids, self.config.oracle, streams[2])
+        self.metrics = EpisodeMetrics()
+        self.truth_group: dict[int, str | None] = {p.id: p.group for p in sc.people}
+        self._events = list(sc.events)
+        self._next_event = 0
+        self.t = 0.0
+        self.steps = 0
+        self.scan_count = 0
+        self.points: np.ndarray | None = None
+        self.points_t: float | None = None
+        self.contacts: set[str] = set()
+        self.listeners: list[Callable[[Simulation], None]] = []  # called at each sensor sample time
+        self._sample_period = 1.0 / self.config.lidar.rate_hz
+        self._next_sample_k = 0
+        self._obstacle_world = self.world.geometry.outline_points(0.1)
+        self.world.set_robot_pose(self.robot.x, self.robot.y, self.robot.yaw)
+        self.people.present = (self.people.appears <= 0.0) & (self.people.vanishes > 0.0)
+        self._place_people()
+        self._apply_events()
+        self._sample()
+
+    # ------------------------------------------------------------------ truth
+
+    def companions(self) -> frozenset[int]:
+        """Ground-truth current companion members: in the companion group and present now."""
+        return frozenset(pid for i, pid in enumerate(self.ids)
+                         if self.truth_group[pid] == COMPANION and self.people.present[i])
+
+    def event_list(self) -> list[tuple[float, int, str]]:
+        """Scenario events as (t, person, kind) for the metrics, companion-group events only."""
+        return [(e.t_s, e.person, e.kind) for e in self.scenario.events if e.group == COMPANION]
+
+    def _apply_events(self) -> None:
+        while self._next_event < len(self._events) and self._events[self._next_event].t_s <= self.t + 1e-9:
+            ev = self._events[self._next_event]
+            group = ev.group if ev.kind == "joins" else None
+            if ev.kind == "leaves" and self.truth_group[ev.person] != ev.group:
+                group = self.truth_group[ev.person]
+            self.truth_group[ev.person] = group
+            self.people.set_group(ev.person, group)
+            self._next_event += 1
+
+    # ------------------------------------------------------------------ stepping
+
+    def advance_to(self, t_end: float) -> None:
+        """Step the physics from now to ``t_end`` (no-op if t_end is not in the future)."""
+        dt_max = self.config.physics_dt
+        while self.t < t_end - 1e-9:
+            t_sample = self._next_sample_k * self._sample_period
+            dt = min(dt_max, t_end - self.t, max(t_sample - self.t, 1e-6))
+            self.step(dt)
+
+    def step(self, dt: float) -> None:
+        """One physics step of length dt."""
+        robot_xy = np.array([self.robot.x, self.robot.y])
+        self.people.step(self.t, dt, robot_xy)
+        proposal = self.robot.propose(self.t, dt)
+        self.world.set_robot_pose(proposal[0], proposal[1], proposal[2])
+        blocked = self._static_contacts(proposal[0], proposal[1])
+        if blocked:
+            self.world.set_robot_pose(self.robot.x, self.robot.y, self.robot.yaw)
+            self.robot.block()
+            self.robot.apply((self.robot.x, self.robot.y, self.robot.yaw, 0.0, 0.0, 0.0), dt)
+        else:
+            self.robot.apply(proposal, dt)
+        self._place_people()
+        contacts = {self.world.body_names[b] for b in blocked} | self._people_contacts()
+        self.contacts = contacts
+        self.t += dt
+        self.steps += 1
+        self._apply_events()
+        members = self.companions()
+        mxy = np.array([self.people.pos[self.people.index[m]] for m in members]).reshape(-1, 2)
+        self.metrics.update(self.t, dt, np.array([self.robot.x, self.robot.y]), mxy, contacts)
+        if self.t >= self._next_sample_k * self._sample_period - 1e-9:
+            self._sample()
+
+    def _static_contacts(self, x: float, y: float) -> list[int]:
+        geo = self.world.geometry
+        x0, x1, y0, y1 = geo.bounds
+        r = ROBOT_RADIUS_M + 0.05
+        near_wall = (y - y0 < r, y1 - y < r, x - x0 < r, x1 - x < r)  # the order of World's wall bodies
+        cands = [body for flag, body in zip(near_wall, self.world.static_bodies[:4], strict=True) if flag]
+        for (cx, cy, rho), body in zip(geo.obstacle_circles, self.world.obstacle_bodies, strict=True):
+            if math.hypot(cx - x, cy - y) < rho + r:
+                cands.append(body)
+        return self.world.robot_contacts(cands) if cands else []
+
+    def _people_contacts(self) -> set[str]:
+        pp = self.people
+        idx = np.nonzero(pp.present)[0]
+        if len(idx) == 0:
+            return set()
+        d = np.linalg.norm(pp.pos[idx] - np.array([self.robot.x, self.robot.y])[None, :], axis=1)
+        near = idx[d < ROBOT_RADIUS_M + PERSON_RADIUS_M + 0.05]
+        if len(near) == 0:
+            return set()
+        bodies = [self.world.person_bodies[self.ids[i]] for i in near]
+        return {self.world.body_names[b] for b in self.world.robot_contacts(bodies)}
+
+    def _place_people(self) -> None:
+        pp = self.people
+        for i, pid in enumerate(self.ids):
+            self.world.set_person(pid, pp.pos[i, 0], pp.pos[i, 1], pp.yaw[i], bool(pp.present[i]))
+
+    def _sample(self) -> None:
+        """Sensor sample time: an oracle sample (always, also for the recorder) and a scan in lidar mode."""
+        pp = self.people
+        self.oracle.sample(self.t, pp.pos, pp.vel, pp.present)
+        if self.lidar is not None:
+            ext = self.config.extrinsic
+            c, s = math.cos(self.robot.yaw), math.sin(self.robot.yaw)
+            sx = self.robot.x + c * ext.x - s * ext.y
+            sy = self.robot.y + s * ext.x + c * ext.y
+            self.points = self.lidar.scan(sx, sy, ext.z, self.robot.yaw + ext.yaw, self.scan_count,
+                                          pp.pos[pp.present])
+            self.points_t = self.t
+        self.scan_count += 1
+        self._next_sample_k += 1
+        for fn in self.listeners:
+            fn(self)
+
+    # ------------------------------------------------------------------ sensing for RobotIO
+
+    def robot_state(self) -> RobotState:
+        return self.robot.state(self.t)
+
+    def oracle_tracks(self) -> tuple[Track, ...]:
+        rot, trans = self.robot.world_to_odom()
+        return self.oracle.tracks(rot, trans, np.array([self.robot.x, self.robot.y]))
+
+    def oracle_obstacles(self) -> np.ndarray:
+        """Ground-truth obstacle outline points within sensor range, in odom."""
+        rot, trans = self.robot.world_to_odom()
+        pts = self._obstacle_world
+        near = np.linalg.norm(pts - np.array([self.robot.x, self.robot.y]), axis=1) <= self.config.oracle.range_m
+        return pts[near] @ rot.T + trans
+
+    def sensor_frame(self) -> SensorFrame:
+        """What RobotIO.read() returns now."""
+        state = self.robot_state()
+        if self.config.perception == "oracle":
+            return SensorFrame(t=self.t, robot=state, points=None, points_t=None, extrinsic=self.config.extrinsic,
+                               tracks=self.oracle_tracks(), obstacles=self.oracle_obstacles(), mode="oracle")
+        return SensorFrame(t=self.t, robot=state, points=self.points, points_t=self.points_t,
+                           extrinsic=self.config.extrinsic, tracks=None, obstacles=None, mode="lidar")
+
+    def sensor_pose(self):
+        return sensor_pose_in_odom(self.robot_state(), self.config.extrinsic)
+
+    # ------------------------------------------------------------------ lifetime
+
+    def close(self) -> None:
+        self.world.close()
+
+    def __enter__(self) -> Simulation:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()

@@ -1,0 +1,132 @@
+"""The Kalman tracker: birth, death, stable IDs, occlusion, velocity, history."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bt_companion.io import SensorExtrinsic
+from bt_companion.model import RobotState
+from bt_companion.perception.pipeline import PeoplePerception
+from bt_companion.perception.synthetic import cast, person
+from bt_companion.perception.track import PeopleTracker, TrackerConfig
+
+DT = 0.1
+
+
+def _walk(tracker, positions_at, t0=0.0, steps=30):
+    out = ()
+    for k in range(steps):
+        t = t0 + k * DT
+        out = tracker.step(t, np.asarray(positions_at(t), dtype=float).reshape(-1, 2))
+    return out
+
+
+def test_birth_after_k_hits_and_velocity_estimate():
+    tr = PeopleTracker(TrackerConfig(birth_hits=3))
+    assert tr.step(0.0, np.array([[0.0, 0.0]])) == ()
+    assert tr.step(0.1, np.array([[0.1, 0.0]])) == ()
+    assert len(tr.step(0.2, np.array([[0.2, 0.0]]))) == 1
+    tracks = _walk(tr, lambda t: [[1.0 * t, 0.5 * t]], t0=0.3, steps=30)
+    (track,) = tracks
+    assert track.vx == pytest.approx(1.0, abs=0.1)
+    assert track.vy == pytest.approx(0.5, abs=0.1)
+    assert track.heading == pytest.approx(np.arctan2(0.5, 1.0), abs=0.1)
+    assert track.history.shape[1] == 3
+    assert track.history[-1, 0] == pytest.approx(track.t)
+    assert track.history[0, 0] >= track.t - tr.config.history_s - 1e-9
+
+
+def test_id_survives_a_0_8_s_occlusion_and_ids_are_never_reused():
+    """Two people walk side by side; B is hidden for 0.8 s and comes back with its own ID."""
+    tr = PeopleTracker()
+    a = lambda t: [1.2 * t, 0.0]  # noqa: E731
+    b = lambda t: [1.2 * t, 0.6]  # noqa: E731
+    tracks = _walk(tr, lambda t: [a(t), b(t)], steps=20)
+    ids = {round(t.y / 0.6): t.id for t in tracks}
+    assert set(ids) == {0, 1}
+    t = 20 * DT
+    for _ in range(8):  # 0.8 s with only A visible
+        tr.step(t, np.array([a(t)]))
+        t += DT
+    for _ in range(10):
+        tracks = tr.step(t, np.array([a(t), b(t)]))
+        t += DT
+    again = {round(tk.y / 0.6): tk.id for tk in tracks}
+    assert again == ids
+
+
+def test_track_dies_after_timeout_and_a_new_person_gets_a_new_id():
+    cfg = TrackerConfig(death_timeout_s=1.0)
+    tr = PeopleTracker(cfg)
+    (first,) = _walk(tr, lambda t: [[2.0, 2.0]], steps=10)
+    t = 1.0
+    while t < 2.5:
+        tr.step(t, np.zeros((0, 2)))
+        t += DT
+    assert tr.tracks() == ()
+    (second,) = _walk(tr, lambda t: [[2.0, 2.0]], t0=t, steps=5)
+    assert second.id > first.id
+
+
+def test_coasting_track_is_reported_with_lower_confidence_then_dropped():
+    tr = PeopleTracker(TrackerConfig(report_coast_s=0.5, death_timeout_s=1.0))
+    _walk(tr, lambda t: [[1.0 * t, 0.0]], steps=10)
+    (coasting,) = tr.step(1.2, np.zeros((0, 2)))
+    assert coasting.confidence < 1.0
+    assert coasting.x == pytest.approx(1.2, abs=0.1)  # predicted forward, not frozen
+    assert tr.step(1.7, np.zeros((0, 2))) == ()
+
+
+def test_crossing_people_keep_their_ids():
+    tr = PeopleTracker()
+
+    def pos(t):
+        return [[-2.0 + 1.0 * t, -0.6 + 0.3 * t], [2.0 - 1.0 * t, 0.6 - 0.3 * t]]
+
+    start = _walk(tr, pos, steps=10)
+    id_left = min(start, key=lambda tk: tk.x).id
+    end = _walk(tr, pos, t0=1.0, steps=30)
+    assert max(end, key=lambda tk: tk.x).id == id_left  # the one that started left is now right
+
+
+def test_out_of_order_scan_is_refused():
+    tr = PeopleTracker()
+    tr.step(1.0, np.zeros((0, 2)))
+    with pytest.raises(ValueError, match="older than the previous"):
+        tr.step(0.5, np.zeros((0, 2)))
+
+
+def test_nan_detections_are_ignored():
+    tr = PeopleTracker(TrackerConfig(birth_hits=1))
+    out = tr.step(0.0, np.array([[np.nan, 1.0], [1.0, 1.0]]))
+    assert len(out) == 1
+
+
+def test_pipeline_keeps_id_through_a_0_8_s_occlusion_in_point_clouds():
+    """End to end on clouds: B walks behind A (seen from the robot) for 0.8 s, then reappears."""
+    ext = SensorExtrinsic(z=0.4)
+    perception = PeoplePerception()
+    robot = RobotState(t=0.0, x=0.0, y=0.0, yaw=0.0)
+
+    def scene(t, hidden):
+        shapes = person(3.0, -1.0 + 0.5 * t)
+        if not hidden:
+            shapes += person(4.5, -1.0 + 0.5 * t + 0.9)
+        return cast(shapes, sensor_z_m=ext.z, noise_m=0.01, seed=int(t * 10))
+
+    t = 0.0
+    tracks = ()
+    for _ in range(15):
+        tracks = perception.process(scene(t, False), t, robot, ext).tracks
+        t += DT
+    assert len(tracks) == 2
+    far_id = max(tracks, key=lambda tk: tk.x).id
+    for _ in range(8):
+        perception.process(scene(t, True), t, robot, ext)
+        t += DT
+    for _ in range(5):
+        tracks = perception.process(scene(t, False), t, robot, ext).tracks
+        t += DT
+    assert len(tracks) == 2
+    assert max(tracks, key=lambda tk: tk.x).id == far_id
