@@ -5,13 +5,16 @@ integrator, Euler pose), the same costs (tracking w_x/w_y in the goal frame, fac
 acceleration, MPPI control term, costmap indicator >= tau times w_o, per-person discrete
 CBF with people moving at constant velocity), the same costmap, K, T, dt, temperature,
 noise covariance, device and thread count. pytorch_mppi gets the model as its
-``dynamics``/``running_cost`` callbacks (state augmented with the velocity integrator and the
-previous position, which the CBF needs). Before timing, the script feeds the same sampled
-sequences to both cost evaluations and prints the largest relative difference, so the
-"identical problem" claim is checked, not asserted.
+``dynamics``/``running_cost`` callbacks, its state augmented with the velocity integrator,
+the previous position (the CBF needs it) and the time (the people forecast needs it).
+Before timing, the script feeds the same sampled sequences to both cost evaluations and
+prints the largest relative difference, so the "identical problem" claim is checked, not
+asserted.
 
 What is timed: one ``command()`` call, median over interleaved rounds (each round runs every
-controller in turn, so a neighbour's load spike hits all of them alike). Ours includes
+controller in turn for a few calls, so a neighbour's load spike hits all of them alike).
+Three ratios are printed: of the overall medians, the median of the per-round (paired)
+ratios, and of the best round medians; on a shared machine the paired one is the steadiest. Ours includes
 the shield, the safety fallback and the best-trajectory extraction; pytorch_mppi's does
 not have them. The ratio lines come last.
 
@@ -32,7 +35,6 @@ from dataclasses import replace
 import numpy as np
 import torch
 
-from bt_companion.control.cbf import predict_people
 from bt_companion.control.costmap import LocalCostmap
 from bt_companion.control.motion import MotionLimits
 from bt_companion.control.mppi import MPPICBF, MPPIConfig, resolve_device
@@ -62,9 +64,13 @@ def make_pytorch_mppi(cfg: MPPIConfig, limits: MotionLimits, robot: RobotState, 
 
     f32 = torch.float32
     dt, t_h = cfg.dt, cfg.horizon
-    pred = predict_people(tracks, robot.t, dt, t_h)
-    px = torch.tensor(pred[:, :, 0], dtype=f32, device=device)  # (P, T+1)
-    py = torch.tensor(pred[:, :, 1], dtype=f32, device=device)
+    # people at time tau after now: p + v (tau + age), the same constant-velocity model as ours;
+    # the time rides in the state so the callbacks need no step index (one graph under compile)
+    pos = torch.tensor([[tr.x, tr.y] for tr in tracks], dtype=f32, device=device)
+    vel = torch.tensor([[tr.vx, tr.vy] for tr in tracks], dtype=f32, device=device)
+    age = torch.tensor([robot.t - tr.t for tr in tracks], dtype=f32, device=device)
+    p_now = pos + vel * age[:, None]
+    pxn, pyn, vxp, vyp = p_now[:, 0], p_now[:, 1], vel[:, 0], vel[:, 1]
     grid = torch.from_numpy(costmap.padded_indicator(cfg.tau)).to(device).view(-1)
     nx_, ny_ = costmap.grid.shape
     ox, oy, inv = costmap.origin_x, costmap.origin_y, 1.0 / costmap.resolution
@@ -75,18 +81,18 @@ def make_pytorch_mppi(cfg: MPPIConfig, limits: MotionLimits, robot: RobotState, 
     cg, sg = float(np.cos(goal.yaw)), float(np.sin(goal.yaw))
     r2, g = cfg.person_radius ** 2, 1.0 - cfg.cbf_gamma
 
-    def dynamics(state: torch.Tensor, u: torch.Tensor, t: int) -> torch.Tensor:
-        # state: x, y, yaw, integrator (3), previous x, previous y
+    def dynamics(state: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        # state: x, y, yaw, velocity integrator (3), previous x, previous y, time since now
         integ = state[:, 3:6] + u * dt
         v = torch.clamp(integ, v_min, v_max)
         c, s = torch.cos(state[:, 2]), torch.sin(state[:, 2])
         x = state[:, 0] + dt * (c * v[:, 0] - s * v[:, 1])
         y = state[:, 1] + dt * (s * v[:, 0] + c * v[:, 1])
         yaw = state[:, 2] + dt * v[:, 2]
-        return torch.cat([x[:, None], y[:, None], yaw[:, None], integ, state[:, 0:2]], dim=1)
+        return torch.cat([x[:, None], y[:, None], yaw[:, None], integ, state[:, 0:2], state[:, 8:9] + dt], dim=1)
 
-    def running_cost(state: torch.Tensor, u: torch.Tensor, t: int) -> torch.Tensor:
-        x, y, yaw = state[:, 0], state[:, 1], state[:, 2]
+    def running_cost(state: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        x, y, yaw, tau = state[:, 0], state[:, 1], state[:, 2], state[:, 8:9]
         ex, ey = x - goal.x, y - goal.y
         exg, eyg = cg * ex + sg * ey, -sg * ex + cg * ey
         cost = cfg.w_x * exg ** 2 + cfg.w_y * eyg ** 2 + cfg.w_yaw * (1.0 - torch.cos(yaw - goal.yaw))
@@ -94,16 +100,16 @@ def make_pytorch_mppi(cfg: MPPIConfig, limits: MotionLimits, robot: RobotState, 
         ix = torch.clamp(torch.floor(x * inv + (1.0 - ox * inv)), 0, nx_ + 1)
         iy = torch.clamp(torch.floor(y * inv + (1.0 - oy * inv)), 0, ny_ + 1)
         cost = cost + cfg.w_o * torch.take(grid, (ix * (ny_ + 2) + iy).long())
-        h1 = (x[:, None] - px[None, :, t + 1]) ** 2 + (y[:, None] - py[None, :, t + 1]) ** 2 - r2
-        h0 = (state[:, 6, None] - px[None, :, t]) ** 2 + (state[:, 7, None] - py[None, :, t]) ** 2 - r2
+        h1 = (x[:, None] - (pxn + vxp * tau)) ** 2 + (y[:, None] - (pyn + vyp * tau)) ** 2 - r2
+        t0 = tau - dt
+        h0 = (state[:, 6, None] - (pxn + vxp * t0)) ** 2 + (state[:, 7, None] - (pyn + vyp * t0)) ** 2 - r2
         return cost + cfg.w_cbf * torch.clamp(g * h0 - h1, min=0.0).sum(dim=1)
 
     sigma = torch.diag(torch.tensor(cfg.noise_sigma, dtype=f32) ** 2).to(device)
-    mppi = MPPI(dynamics, running_cost, nx=8, noise_sigma=sigma, num_samples=cfg.samples, horizon=t_h,
-                device=device, lambda_=cfg.temperature, u_min=-a_max, u_max=a_max,
-                step_dependent_dynamics=True)
+    mppi = MPPI(dynamics, running_cost, nx=9, noise_sigma=sigma, num_samples=cfg.samples, horizon=t_h,
+                device=device, lambda_=cfg.temperature, u_min=-a_max, u_max=a_max)
     v0 = limits.clamp_velocity(np.array([robot.vx, robot.vy, robot.wz]))
-    state = torch.tensor([robot.x, robot.y, robot.yaw, *v0, robot.x, robot.y], dtype=f32, device=device)
+    state = torch.tensor([robot.x, robot.y, robot.yaw, *v0, robot.x, robot.y, 0.0], dtype=f32, device=device)
     return mppi, state
 
 
@@ -116,7 +122,7 @@ def check_identical(cfg: MPPIConfig, limits: MotionLimits, device: torch.device)
     ours.U.copy_(u_before)
     ours.command(robot, goal, tracks, costmap)  # first call: v0 = measured, no shift
     a = ours._buf["a"].permute(1, 2, 0).contiguous()  # (K, T, 3) as pytorch_mppi holds them
-    our_cost = ours._buf["cost"].double().cpu()
+    our_cost = ours._buf["cost"].double().cpu() + ours._cost_offset(goal)  # constants left out of the sums
     mppi, state = make_pytorch_mppi(cfg, limits, robot, goal, tracks, costmap, device)
     mppi.U = u_before.T.contiguous()
     mppi.state = state
@@ -145,8 +151,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--dt", type=float, default=0.1)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--device", default="cpu", help="cpu or cuda")
-    ap.add_argument("--rounds", type=int, default=5, help="interleaved rounds")
-    ap.add_argument("--calls", type=int, default=20, help="timed calls per controller per round")
+    ap.add_argument("--rounds", type=int, default=30, help="interleaved rounds")
+    ap.add_argument("--calls", type=int, default=5, help="timed calls per controller per round")
     ap.add_argument("--no-compiled", action="store_true", help="skip pytorch_mppi's torch.compile variant")
     ap.add_argument("--no-peer", action="store_true", help="time only this controller")
     args = ap.parse_args(argv)
@@ -215,15 +221,23 @@ def main(argv: list[str] | None = None) -> int:
                 times[name].extend(ts)
                 round_medians[name].append(statistics.median(ts))
         med = {name: statistics.median(ts) for name, ts in times.items()}
+        best = {name: min(rm) for name, rm in round_medians.items()}
         for name, ts in times.items():
             rm = round_medians[name]
             print(f"K={k:6d} {name:24s} median {med[name]:8.3f} ms  p90 {np.percentile(ts, 90):8.3f} ms  "
-                  f"round medians {min(rm):.3f}..{max(rm):.3f} ms")
+                  f"round medians {min(rm):.3f}..{statistics.median(rm):.3f}..{max(rm):.3f} ms")
         for name in runners:
-            if name != "bt_companion":
-                summary.append(f"K={k}: pytorch_mppi {name.split()[-1]} / bt_companion = "
-                               f"{med[name] / med['bt_companion']:.2f}x")
-        summary.append(f"K={k}: bt_companion median {med['bt_companion']:.3f} ms")
+            if name == "bt_companion":
+                continue
+            # paired: each round's ratio compares calls made seconds apart, under the same load
+            paired = statistics.median(
+                p / o for p, o in zip(round_medians[name], round_medians["bt_companion"], strict=True)
+            )
+            summary.append(f"K={k}: pytorch_mppi {name.split()[-1]} / bt_companion = "
+                           f"{med[name] / med['bt_companion']:.2f}x (medians), {paired:.2f}x (paired rounds), "
+                           f"{best[name] / best['bt_companion']:.2f}x (best rounds)")
+        summary.insert(0, f"K={k}: bt_companion median {med['bt_companion']:.3f} ms, "
+                          f"best round {best['bt_companion']:.3f} ms")
     for line in summary:
         print(line)
     return 0

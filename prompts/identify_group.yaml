@@ -3,7 +3,7 @@
 # Bump `version` whenever the wording changes: it is recorded with every answer.
 format: bt_companion.prompt/1
 question: identify_group
-version: 3
+version: 1
 system: |
   You are the social-reasoning module of an omnidirectional mobile robot that walks with a
   group of people as their companion. You read a top-down picture of the robot and the people
@@ -16,8 +16,7 @@ picture: |
   the robot; the blue line behind it is its own recent path. Each coloured circle is one person,
   labelled with its ID number; the line of the same colour ending at the circle is that person's
   path over the last few seconds (the faded end is the oldest), and the black arrow shows where
-  and how fast it walks now (its length is the distance covered in 1 s). A person with no arrow
-  is standing still. A hollow circle at the border is a person beyond the map, with its distance.
+  it walks now (a longer arrow means faster walking). A person with no arrow is standing still. A hollow circle at the border is a person beyond the map, with its distance.
   Small black dots are walls and obstacles.
 steps:
   - >-

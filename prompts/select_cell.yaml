@@ -3,7 +3,7 @@
 # Bump `version` whenever the wording changes: it is recorded with every answer.
 format: bt_companion.prompt/1
 question: select_cell
-version: 3
+version: 1
 system: |
   You are the social-navigation module of an omnidirectional mobile robot that walks with a
   group of people as their companion. You read a picture of the group's interaction space, a

@@ -14,7 +14,6 @@ odometry drifts.
 from __future__ import annotations
 
 import math
-from collections import deque
 from dataclasses import dataclass
 
 import numpy as np
@@ -34,45 +33,58 @@ class OracleConfig:
 
 
 class OracleTracker:
-    """Keeps the noisy samples; ``tracks()`` builds what a tracker would report now."""
+    """Keeps the noisy samples in ring arrays; ``tracks()`` builds what a tracker would report now."""
 
     def __init__(self, ids: list[int], config: OracleConfig, rng: np.random.Generator) -> None:
         self.ids = ids
         self.config = config
         self.rng = rng
-        maxlen = int(math.ceil(config.history_s * config.rate_hz)) + 1
-        self._samples: deque[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = deque(maxlen=maxlen)
+        self._k = int(math.ceil(config.history_s * config.rate_hz)) + 1
+        n = len(ids)
+        self._t = np.full(self._k, -np.inf)
+        self._pos = np.zeros((self._k, n, 2))
+        self._present = np.zeros((self._k, n), dtype=bool)
+        self._vel = np.zeros((n, 2))
+        self._count = 0
+        self._cache: tuple[tuple[int, bytes], tuple[Track, ...]] | None = None
 
     def sample(self, t: float, pos: np.ndarray, vel: np.ndarray, present: np.ndarray) -> None:
         """Record one noisy sample of everyone (world frame) at time t."""
         n = len(self.ids)
         cfg = self.config
-        noisy = pos + self.rng.normal(0.0, cfg.position_noise_m, size=(n, 2))
-        nvel = vel + self.rng.normal(0.0, cfg.velocity_noise_mps, size=(n, 2))
-        self._samples.append((t, noisy, nvel, present.copy()))
+        slot = self._count % self._k
+        self._t[slot] = t
+        self._pos[slot] = pos + self.rng.normal(0.0, cfg.position_noise_m, size=(n, 2))
+        self._present[slot] = present
+        self._vel = vel + self.rng.normal(0.0, cfg.velocity_noise_mps, size=(n, 2))
+        self._count += 1
 
     def tracks(self, rot: np.ndarray, trans: np.ndarray, robot_world_xy: np.ndarray) -> tuple[Track, ...]:
         """Tracks of the latest sample, in odom (``rot``, ``trans`` map world to odom)."""
-        if not self._samples:
+        if self._count == 0:
             return ()
-        t, pos, vel, present = self._samples[-1]
-        in_range = np.linalg.norm(pos - robot_world_xy[None, :], axis=1) <= self.config.range_m
-        samples = list(self._samples)
-        times = np.array([s[0] for s in samples])
-        all_pos = np.stack([s[1] for s in samples])  # (K, n, 2)
-        all_present = np.stack([s[3] for s in samples])  # (K, n)
+        key = (self._count, rot.tobytes() + trans.tobytes() + robot_world_xy.tobytes())
+        if self._cache is not None and self._cache[0] == key:
+            return self._cache[1]
+        m = min(self._count, self._k)
+        order = (np.arange(self._count - m, self._count)) % self._k  # oldest first
+        times = self._t[order]
+        pos = self._pos[order]  # (m, n, 2)
+        present = self._present[order]
+        now_pos = pos[-1]
+        in_range = np.linalg.norm(now_pos - robot_world_xy[None, :], axis=1) <= self.config.range_m
+        # first sample of the unbroken run of presence that reaches the latest sample
+        absent_rows = np.where(~present, np.arange(m)[:, None], -1)
+        first = absent_rows.max(axis=0) + 1
+        odom = pos @ rot.T + trans
+        vel = self._vel @ rot.T
+        t_now = float(times[-1])
         out = []
-        for i, pid in enumerate(self.ids):
-            if not (present[i] and in_range[i]):
-                continue
-            # the contiguous run of samples up to now in which the person was present
-            k = len(samples) - 1
-            while k > 0 and all_present[k - 1, i]:
-                k -= 1
-            hist_xy = all_pos[k:, i] @ rot.T + trans
-            history = np.column_stack([times[k:], hist_xy])
-            p = pos[i] @ rot.T + trans
-            v = rot @ vel[i]
-            out.append(Track(id=pid, t=float(t), x=float(p[0]), y=float(p[1]), vx=float(v[0]), vy=float(v[1]),
-                             history=history, confidence=1.0))
-        return tuple(out)
+        for i in np.nonzero(present[-1] & in_range)[0]:
+            k = first[i]
+            history = np.column_stack([times[k:], odom[k:, i]])
+            out.append(Track(id=self.ids[i], t=t_now, x=float(odom[-1, i, 0]), y=float(odom[-1, i, 1]),
+                             vx=float(vel[i, 0]), vy=float(vel[i, 1]), history=history, confidence=1.0))
+        result = tuple(out)
+        self._cache = (key, result)
+        return result

@@ -8,13 +8,16 @@ steps at the simulator's rate, and for 12-20 people costs a few tens of microsec
 because every interaction is a numpy array operation over all pairs at once.
 
 The forces (accelerations, m/s^2), after Helbing & Molnar (1995) and Moussaid et al. (2010):
-- goal: ``(v0 e - v) / tau`` toward the current waypoint; at the end of the path (or while
-  waiting at a waypoint) ``-v / tau``, i.e. the person stops and stands.
+- goal: ``(v0 e - v) / tau`` with ``e`` toward a point 2 m ahead on the current leg of the
+  path (so a person pushed aside returns to their line rather than drifting off it); at the
+  end of the path (or while waiting at a waypoint) ``-v / tau``: the person stops and stands.
 - people: ``A exp((r - d) / B) n`` with anisotropy ``lambda + (1 - lambda)(1 + cos phi) / 2``
   (people ahead matter more than people behind); weaker between members of one group, who
   walk closer than strangers.
 - obstacles and walls: the same exponential from the nearest point of each segment / circle.
-- the robot: the same exponential from its bounding circle (people give way to the robot).
+- the robot: the same exponential from its bounding circle, plus a steering term that makes
+  a person veer early around a robot standing in their way (a head-on repulsion alone only
+  slows them down until they push into it).
 - group coherence: members of a group who walk the same way (their desired directions agree)
   are pulled toward the centroid of the others when they drift further than a comfortable
   spread, and adjust their speed to stay level with the group (a member more than a metre
@@ -46,13 +49,18 @@ class SocialForceParams:
     anisotropy: float = 0.35
     obstacle_a: float = 4.0
     obstacle_b: float = 0.2
-    robot_a: float = 3.0
-    robot_b: float = 0.35
+    robot_a: float = 1.5
+    robot_b: float = 0.3
+    steer_gain: float = 2.5
+    steer_range_m: float = 3.5
+    steer_clearance_m: float = 0.6
+    standing_factor: float = 0.3  # a standing person gives way, but far less than a walking one
     coherence_k: float = 1.0
     coherence_spread_m: float = 0.7
     speed_match_gain: float = 0.4
     speed_match_tolerance_m: float = 1.0  # scripted formations (a line) may spread this far
     arrive_m: float = 0.3
+    look_ahead_m: float = 2.0
     max_speed_factor: float = 1.3
 
 
@@ -84,6 +92,16 @@ class People:
         self.group_label = np.array([self._label(s.group) for s in specs], dtype=int)
         self._seg = geometry.segments
         self._circ = geometry.circles
+        ab = self._seg[:, 2:] - self._seg[:, :2]
+        self._seg_parts = (self._seg[:, 0], self._seg[:, 1], ab[:, 0], ab[:, 1],
+                           1.0 / np.maximum(ab[:, 0] ** 2 + ab[:, 1] ** 2, 1e-12))
+        self._wp_xy = np.zeros((n, 2))
+        self._seg_a = self.pos.copy()  # where the current leg of the path starts
+        self._wp_speed = np.zeros(n)
+        self._wp_stop = np.zeros(n, dtype=bool)
+        self._done = np.zeros(n, dtype=bool)
+        for i in range(n):
+            self._load_waypoint(i)
 
     def _label(self, group: str | None) -> int:
         if group is None:
@@ -96,100 +114,146 @@ class People:
 
     # ------------------------------------------------------------------ goals
 
+    def _load_waypoint(self, i: int) -> None:
+        """Cache person i's current waypoint in the arrays the vectorised step reads."""
+        s = self.specs[i]
+        k = self.wp_index[i]
+        if k >= len(s.path):
+            self._wp_xy[i] = self.pos[i]
+            self._wp_speed[i] = 0.0
+            self._wp_stop[i] = True
+            self._done[i] = True
+            return
+        wp = s.path[k]
+        if k > 0:
+            self._seg_a[i] = (s.path[k - 1].x, s.path[k - 1].y)
+        self._wp_xy[i] = (wp.x, wp.y)
+        self._wp_speed[i] = wp.speed_mps if wp.speed_mps is not None else s.speed_mps
+        # slow down over the last metre before a stop, so people do not overshoot it
+        self._wp_stop[i] = k == len(s.path) - 1 or wp.wait_s > 0
+
     def _desired(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         """Unit desired directions (n, 2) and desired speeds (n,); advances waypoints."""
-        n = len(self.specs)
-        e = np.zeros((n, 2))
-        v0 = np.zeros(n)
-        for i, s in enumerate(self.specs):
-            if not self.present[i] or t < self.walk_from[i] or t < self.wait_until[i]:
-                continue
-            k = self.wp_index[i]
-            while k < len(s.path):
-                wp = s.path[k]
-                d = math.hypot(wp.x - self.pos[i, 0], wp.y - self.pos[i, 1])
-                if d > self.p.arrive_m:
-                    break
-                k += 1
-                self.wp_index[i] = k
+        dx = self._wp_xy[:, 0] - self.pos[:, 0]
+        dy = self._wp_xy[:, 1] - self.pos[:, 1]
+        dist = np.sqrt(dx * dx + dy * dy)
+        active = self.present & (t >= self.walk_from) & (t >= self.wait_until) & ~self._done
+        arrived = active & (dist <= self.p.arrive_m)
+        if arrived.any():
+            for i in np.nonzero(arrived)[0]:
+                wp = self.specs[i].path[self.wp_index[i]]
+                self.wp_index[i] += 1
                 if wp.wait_s > 0:
                     self.wait_until[i] = t + wp.wait_s
-                    break
-            if k >= len(s.path) or t < self.wait_until[i]:
-                continue
-            wp = s.path[k]
-            dx, dy = wp.x - self.pos[i, 0], wp.y - self.pos[i, 1]
-            d = math.hypot(dx, dy)
-            speed = wp.speed_mps if wp.speed_mps is not None else s.speed_mps
-            # slow down over the last metre before a stop, so people do not overshoot it
-            last = k == len(s.path) - 1 or wp.wait_s > 0
-            e[i] = (dx / d, dy / d)
-            v0[i] = speed * min(1.0, d / 1.0) if last else speed
+                self._load_waypoint(i)
+                active[i] = (not self._done[i]) and t >= self.wait_until[i]
+            dx = self._wp_xy[:, 0] - self.pos[:, 0]
+            dy = self._wp_xy[:, 1] - self.pos[:, 1]
+            dist = np.sqrt(dx * dx + dy * dy)
+        # steer to a point look-ahead metres further along the leg: people come back to their line
+        # after stepping aside, instead of drifting off it under a steady sideways push
+        leg = self._wp_xy - self._seg_a
+        leg_len = np.maximum(np.sqrt(leg[:, 0] ** 2 + leg[:, 1] ** 2), 1e-9)
+        rel = self.pos - self._seg_a
+        frac = (rel[:, 0] * leg[:, 0] + rel[:, 1] * leg[:, 1]) / leg_len**2 + self.p.look_ahead_m / leg_len
+        frac = np.minimum(np.maximum(frac, 0.0), 1.0)
+        ax = self._seg_a[:, 0] + frac * leg[:, 0] - self.pos[:, 0]
+        ay = self._seg_a[:, 1] + frac * leg[:, 1] - self.pos[:, 1]
+        ad = np.sqrt(ax * ax + ay * ay)
+        tiny = ad < 1e-6
+        ax = np.where(tiny, dx, ax)
+        ay = np.where(tiny, dy, ay)
+        ad = np.where(tiny, dist, ad)
+        scale = np.where(active, 1.0 / np.maximum(ad, 1e-9), 0.0)
+        e = np.stack([ax * scale, ay * scale], axis=1)
+        v0 = np.where(active, self._wp_speed * np.where(self._wp_stop, np.minimum(1.0, dist), 1.0), 0.0)
         return e, v0
 
     # ------------------------------------------------------------------ forces
 
-    def _people_force(self, e: np.ndarray, idx: np.ndarray) -> np.ndarray:
+    # Forces work on x and y components as separate 2D arrays: with 12-20 people every array
+    # is tiny, so the cost is the number of numpy calls, not arithmetic; einsum and 3D arrays
+    # would double it.
+
+    def _people_force(self, pos: np.ndarray, heading: np.ndarray, lab: np.ndarray) -> np.ndarray:
         p = self.p
-        pos = self.pos[idx]
-        diff = pos[:, None, :] - pos[None, :, :]  # i - j
-        dist = np.linalg.norm(diff, axis=2)
+        dx = pos[:, 0:1] - pos[:, 0]  # (i, j): i - j
+        dy = pos[:, 1:2] - pos[:, 1]
+        dist = np.sqrt(dx * dx + dy * dy)
         np.fill_diagonal(dist, np.inf)
-        n = diff / np.maximum(dist, 1e-6)[:, :, None]
+        inv = 1.0 / np.maximum(dist, 1e-6)
         mag = p.person_a * np.exp((2 * p.person_radius_m - dist) / p.person_b)
         # anisotropy: cos of the angle between i's heading and the direction to j
-        heading = self._heading(idx, e)
-        cos_phi = -np.einsum("ijk,ik->ij", n, heading)
+        cos_phi = -(dx * heading[:, 0:1] + dy * heading[:, 1:2]) * inv
         mag *= p.anisotropy + (1 - p.anisotropy) * 0.5 * (1 + cos_phi)
-        lab = self.group_label[idx]
-        same = (lab[:, None] == lab[None, :]) & (lab[:, None] >= 0)
-        mag = np.where(same, mag * p.group_repulsion_factor, mag)
-        return np.einsum("ij,ijk->ik", mag, n)
+        same = (lab[:, None] == lab) & (lab[:, None] >= 0)
+        mag[same] *= p.group_repulsion_factor
+        mag *= inv
+        return np.stack([(mag * dx).sum(axis=1), (mag * dy).sum(axis=1)], axis=1)
 
-    def _heading(self, idx: np.ndarray, e: np.ndarray) -> np.ndarray:
+    def _heading(self, idx: np.ndarray | slice, e: np.ndarray) -> np.ndarray:
+        """Walking direction: the velocity's, else the desired one, else the body's yaw."""
         v = self.vel[idx]
-        speed = np.linalg.norm(v, axis=1, keepdims=True)
-        fallback = np.stack([np.cos(self.yaw[idx]), np.sin(self.yaw[idx])], axis=1)
-        return np.where(speed > 0.1, v / np.maximum(speed, 1e-9), np.where(np.any(e != 0, axis=1, keepdims=True),
-                                                                           e, fallback))
+        speed = np.sqrt(v[:, 0] ** 2 + v[:, 1] ** 2)
+        h = np.where((np.abs(e[:, 0]) + np.abs(e[:, 1]) > 0)[:, None], e,
+                     np.stack([np.cos(self.yaw[idx]), np.sin(self.yaw[idx])], axis=1))
+        moving = speed > 0.1
+        h[moving] = v[moving] / speed[moving, None]
+        return h
 
     def _static_force(self, pos: np.ndarray) -> np.ndarray:
         p = self.p
-        f = np.zeros_like(pos)
+        fx = np.zeros(len(pos))
+        fy = np.zeros(len(pos))
+        px, py = pos[:, 0:1], pos[:, 1:2]
         if len(self._seg):
-            a, b = self._seg[:, :2], self._seg[:, 2:]
-            ab = b - a
-            ab2 = np.maximum(np.einsum("sk,sk->s", ab, ab), 1e-12)
-            ap = pos[:, None, :] - a[None, :, :]
-            s = np.clip(np.einsum("psk,sk->ps", ap, ab) / ab2, 0.0, 1.0)
-            near = a[None] + s[:, :, None] * ab[None]
-            d_vec = pos[:, None, :] - near
-            d = np.maximum(np.linalg.norm(d_vec, axis=2), 1e-6)
-            mag = p.obstacle_a * np.exp((p.person_radius_m - d) / p.obstacle_b)
-            f += np.einsum("ps,psk->pk", mag / d, d_vec)
+            ax, ay, abx, aby, inv_ab2 = self._seg_parts
+            s = np.minimum(np.maximum(((px - ax) * abx + (py - ay) * aby) * inv_ab2, 0.0), 1.0)
+            dx = px - (ax + s * abx)
+            dy = py - (ay + s * aby)
+            d = np.maximum(np.sqrt(dx * dx + dy * dy), 1e-6)
+            w = p.obstacle_a * np.exp((p.person_radius_m - d) / p.obstacle_b) / d
+            fx += (w * dx).sum(axis=1)
+            fy += (w * dy).sum(axis=1)
         if len(self._circ):
-            d_vec = pos[:, None, :] - self._circ[None, :, :2]
-            dc = np.maximum(np.linalg.norm(d_vec, axis=2), 1e-6)
-            d = np.maximum(dc - self._circ[None, :, 2], 1e-3)
-            mag = p.obstacle_a * np.exp((p.person_radius_m - d) / p.obstacle_b)
-            f += np.einsum("ps,psk->pk", mag / dc, d_vec)
-        return f
+            dx = px - self._circ[:, 0]
+            dy = py - self._circ[:, 1]
+            dc = np.maximum(np.sqrt(dx * dx + dy * dy), 1e-6)
+            d = np.maximum(dc - self._circ[:, 2], 1e-3)
+            w = p.obstacle_a * np.exp((p.person_radius_m - d) / p.obstacle_b) / dc
+            fx += (w * dx).sum(axis=1)
+            fy += (w * dy).sum(axis=1)
+        return np.stack([fx, fy], axis=1)
 
-    def _robot_force(self, pos: np.ndarray, robot_xy: np.ndarray) -> np.ndarray:
+    def _robot_force(self, pos: np.ndarray, robot_xy: np.ndarray, heading: np.ndarray) -> np.ndarray:
         p = self.p
-        d_vec = pos - robot_xy[None, :]
-        d = np.maximum(np.linalg.norm(d_vec, axis=1), 1e-6)
+        dx = pos[:, 0] - robot_xy[0]
+        dy = pos[:, 1] - robot_xy[1]
+        d = np.maximum(np.sqrt(dx * dx + dy * dy), 1e-6)
+        hx, hy = heading[:, 0], heading[:, 1]
+        ahead = -(dx * hx + dy * hy)  # > 0: the robot is in front of the person
+        lateral = dx * hy - dy * hx  # > 0: the robot is on the person's left
         mag = p.robot_a * np.exp((p.person_radius_m + ROBOT_RADIUS_M - d) / p.robot_b)
-        return (mag / d)[:, None] * d_vec
+        mag *= (p.anisotropy + (1 - p.anisotropy) * 0.5 * (1 + ahead / d)) / d
+        # steering: a robot ahead on the path is passed, not pushed against. A pure repulsion
+        # acting head-on only slows a person down; people instead veer early to the side the
+        # robot is not on (to their right when it is dead ahead).
+        clear = ROBOT_RADIUS_M + p.person_radius_m + p.steer_clearance_m
+        w = (np.minimum(np.maximum(1.0 - ahead / p.steer_range_m, 0.0), 1.0) * (ahead > 0)
+             * np.maximum(1.0 - np.abs(lateral) / clear, 0.0))
+        steer = p.steer_gain * w * np.where(lateral > 0, -1.0, 1.0)  # -1: veer right
+        return np.stack([mag * dx - steer * hy, mag * dy + steer * hx], axis=1)
 
-    def _coherence(self, idx: np.ndarray, e: np.ndarray, v0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _coherence(self, idx: np.ndarray | slice, e: np.ndarray, v0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Attraction toward the group's centroid and a speed factor for staying level with it."""
         p = self.p
-        f = np.zeros((len(idx), 2))
-        factor = np.ones(len(idx))
+        n = len(e)
+        f = np.zeros((n, 2))
+        factor = np.ones(n)
         lab = self.group_label[idx]
         walking = v0 > 0.05
-        for g in np.unique(lab[lab >= 0]):
+        pos_all = self.pos[idx]
+        for g in range(len(self._labels)):
             members = np.nonzero((lab == g) & walking)[0]
             if len(members) < 2:
                 continue
@@ -201,7 +265,7 @@ class People:
             together = members[e[members] @ mean_e > 0.8]  # only those walking the same way cohere
             if len(together) < 2:
                 continue
-            pos = self.pos[idx[together]]
+            pos = pos_all[together]
             total = pos.sum(axis=0)
             others = (total[None, :] - pos) / (len(together) - 1)
             to_c = others - pos
@@ -211,7 +275,7 @@ class People:
             f[together] = p.coherence_k * (excess / np.maximum(dist, 1e-6))[:, None] * to_c
             ahead = (pos - pos.mean(axis=0)) @ mean_e  # + ahead of the group, - behind
             excess_ahead = np.sign(ahead) * np.maximum(np.abs(ahead) - p.speed_match_tolerance_m, 0.0)
-            factor[together] = np.clip(1.0 - p.speed_match_gain * excess_ahead, 0.6, 1.25)
+            factor[together] = np.minimum(np.maximum(1.0 - p.speed_match_gain * excess_ahead, 0.6), 1.25)
         return f, factor
 
     # ------------------------------------------------------------------ stepping
@@ -219,31 +283,37 @@ class People:
     def step(self, t: float, dt: float, robot_xy: np.ndarray) -> None:
         """Advance every present person from time t to t + dt."""
         self.present = (t >= self.appears) & (t < self.vanishes)
-        idx = np.nonzero(self.present)[0]
-        self.vel[~self.present] = 0.0
-        if len(idx) == 0:
-            return
+        if self.present.all():
+            idx: np.ndarray | slice = slice(None)  # views, not copies: the common case
+        else:
+            idx = np.nonzero(self.present)[0]
+            self.vel[~self.present] = 0.0
+            if len(idx) == 0:
+                return
         e_all, v0_all = self._desired(t)
         e, v0 = e_all[idx], v0_all[idx]
         coh, factor = self._coherence(idx, e, v0)
-        v_des = e * (v0 * factor)[:, None]
         vel = self.vel[idx]
-        acc = (v_des - vel) / self.p.tau_s
-        if len(idx) > 1:
-            acc += self._people_force(e, idx)
+        acc = (e * (v0 * factor)[:, None] - vel) * (1.0 / self.p.tau_s)
         pos = self.pos[idx]
-        acc += self._static_force(pos) + self._robot_force(pos, robot_xy) + coh
-        still = (v0 <= 0.0) & (np.linalg.norm(vel, axis=1) < 0.05)
-        acc[still] *= 0.2  # a standing person shuffles aside, but does not drift
-        vel = vel + acc * dt
-        vmax = np.maximum(self.p.max_speed_factor * np.array([self.specs[i].speed_mps for i in idx]), 0.3)
-        speed = np.linalg.norm(vel, axis=1)
+        heading = self._heading(idx, e)
+        external = self._static_force(pos) + self._robot_force(pos, robot_xy, heading) + coh
+        if len(pos) > 1:
+            external += self._people_force(pos, heading, self.group_label[idx])
+        standing = v0 <= 0.0
+        if standing.any():
+            external[standing] *= self.p.standing_factor
+        vel = vel + (acc + external) * dt
+        vmax = np.maximum(self.p.max_speed_factor * self._wp_speed[idx], 0.3)  # Helbing: 1.3 x desired speed
+        speed = np.sqrt(vel[:, 0] ** 2 + vel[:, 1] ** 2)
         over = speed > vmax
-        vel[over] *= (vmax[over] / speed[over])[:, None]
+        if over.any():
+            vel[over] *= (vmax[over] / speed[over])[:, None]
+            speed = np.minimum(speed, vmax)
         self.vel[idx] = vel
         self.pos[idx] = pos + vel * dt
-        moving = np.linalg.norm(vel, axis=1) > 0.15
         target = np.arctan2(vel[:, 1], vel[:, 0])
         cur = self.yaw[idx]
         dyaw = (target - cur + math.pi) % (2 * math.pi) - math.pi
-        self.yaw[idx] = np.where(moving, cur + np.clip(dyaw, -4.0 * dt, 4.0 * dt), cur)
+        turn = 4.0 * dt  # rad per step: people turn their body at up to 4 rad/s
+        self.yaw[idx] = np.where(speed > 0.15, cur + np.minimum(np.maximum(dyaw, -turn), turn), cur)

@@ -260,15 +260,37 @@ def parse_scenario(text: str, filename: str) -> Scenario:
             raise rd.error(node, field, f"point ({xy[0]:g}, {xy[1]:g}) is not inside world.bounds_m "
                            f"(x {x0:g}..{x1:g}, y {y0:g}..{y1:g}) with {margin:g} m to spare")
 
-    robot = _parse_robot(rd, top["robot"], inside)
-    people = _parse_people(rd, top["people"], inside, duration)
+    obstacles = _parse_obstacles(rd, top.get("obstacles"), inside)
+
+    def walkable(node: yaml.Node, field: str, xy: tuple[float, ...], margin: float = 0.25) -> None:
+        inside(node, field, xy, margin)
+        k = _obstacle_at(xy, obstacles, margin)
+        if k is not None:
+            raise rd.error(node, field, f"point ({xy[0]:g}, {xy[1]:g}) is inside (or within {margin:g} m of) "
+                           f"obstacles[{k}]")
+
+    robot = _parse_robot(rd, top["robot"], walkable)
+    people = _parse_people(rd, top["people"], walkable, duration)
     ids = {p.id for p in people}
     events = _parse_events(rd, top.get("events"), ids, duration)
-    obstacles = _parse_obstacles(rd, top.get("obstacles"), inside)
     randomize = _parse_randomize(rd, top.get("randomize"))
     return Scenario(name=name, description=description, duration_s=duration, bounds=bounds, robot=robot,
                     people=people, events=events, obstacles=obstacles, randomize=randomize,
                     wall_height_m=wall_h, source=filename)
+
+
+def _obstacle_at(xy: tuple[float, ...], obstacles: tuple[Obstacle, ...], margin: float) -> int | None:
+    """Index of the obstacle that covers xy (grown by margin), or None."""
+    for k, ob in enumerate(obstacles):
+        dx, dy = xy[0] - ob.center[0], xy[1] - ob.center[1]
+        if isinstance(ob, BoxObstacle):
+            c, s = math.cos(ob.yaw), math.sin(ob.yaw)
+            lx, ly = c * dx + s * dy, -s * dx + c * dy
+            if abs(lx) <= 0.5 * ob.size[0] + margin and abs(ly) <= 0.5 * ob.size[1] + margin:
+                return k
+        elif math.hypot(dx, dy) <= ob.radius + margin:
+            return k
+    return None
 
 
 def _parse_robot(rd: _Reader, node: yaml.Node, inside) -> RobotSpec:

@@ -9,8 +9,6 @@ in sim time, as fast as the computer allows.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 from bt_companion.io import SensorFrame
 from bt_companion.model import VelocityCommand
 from bt_companion.sim.simulation import Simulation
@@ -34,20 +32,13 @@ class SimIO:
 
 
 class SimClock:
-    """Sim time; ``sleep_until`` steps the simulation. ``before_sleep`` hooks run once per sleep.
-
-    The runner uses the hook to look at the blackboard once per tick (after the tick, before
-    time moves on), which is how the believed group is scored without the tree knowing.
-    """
+    """Sim time; ``sleep_until(t)`` steps the simulation's physics up to t."""
 
     def __init__(self, sim: Simulation) -> None:
         self.sim = sim
-        self.before_sleep: list[Callable[[float], None]] = []
 
     def now(self) -> float:
         return self.sim.t
 
     def sleep_until(self, t: float) -> None:
-        for fn in self.before_sleep:
-            fn(self.sim.t)
         self.sim.advance_to(t)

@@ -70,6 +70,7 @@ class Simulation:
         self._next_event = 0
         self.t = 0.0
         self.steps = 0
+        self.distance_m = 0.0  # path length the robot drove
         self.scan_count = 0
         self.points: np.ndarray | None = None
         self.points_t: float | None = None
@@ -78,6 +79,7 @@ class Simulation:
         self._sample_period = 1.0 / self.config.lidar.rate_hz
         self._next_sample_k = 0
         self._obstacle_world = self.world.geometry.outline_points(0.1)
+        self._obstacle_cache: tuple[tuple[float, ...], np.ndarray] | None = None
         self.world.set_robot_pose(self.robot.x, self.robot.y, self.robot.yaw)
         self.people.present = (self.people.appears <= 0.0) & (self.people.vanishes > 0.0)
         self._place_people()
@@ -112,11 +114,12 @@ class Simulation:
         dt_max = self.config.physics_dt
         while self.t < t_end - 1e-9:
             t_sample = self._next_sample_k * self._sample_period
-            dt = min(dt_max, t_end - self.t, max(t_sample - self.t, 1e-6))
-            self.step(dt)
+            # land exactly on sample times and on t_end, so sim time does not drift by float sums
+            target = min(self.t + dt_max, t_end, max(t_sample, self.t + 1e-6))
+            self.step(target - self.t, t_after=target)
 
-    def step(self, dt: float) -> None:
-        """One physics step of length dt."""
+    def step(self, dt: float, t_after: float | None = None) -> None:
+        """One physics step of length dt (``t_after``: the exact time it ends, if known)."""
         robot_xy = np.array([self.robot.x, self.robot.y])
         self.people.step(self.t, dt, robot_xy)
         proposal = self.robot.propose(self.t, dt)
@@ -127,11 +130,12 @@ class Simulation:
             self.robot.block()
             self.robot.apply((self.robot.x, self.robot.y, self.robot.yaw, 0.0, 0.0, 0.0), dt)
         else:
+            self.distance_m += math.hypot(proposal[0] - self.robot.x, proposal[1] - self.robot.y)
             self.robot.apply(proposal, dt)
         self._place_people()
         contacts = {self.world.body_names[b] for b in blocked} | self._people_contacts()
         self.contacts = contacts
-        self.t += dt
+        self.t = self.t + dt if t_after is None else t_after
         self.steps += 1
         self._apply_events()
         members = self.companions()
@@ -196,10 +200,16 @@ class Simulation:
 
     def oracle_obstacles(self) -> np.ndarray:
         """Ground-truth obstacle outline points within sensor range, in odom."""
+        key = (self.scan_count, self.robot.x, self.robot.y, self.robot.yaw, self.robot.ox, self.robot.oy)
+        if self._obstacle_cache is not None and self._obstacle_cache[0] == key:
+            return self._obstacle_cache[1]
         rot, trans = self.robot.world_to_odom()
         pts = self._obstacle_world
-        near = np.linalg.norm(pts - np.array([self.robot.x, self.robot.y]), axis=1) <= self.config.oracle.range_m
-        return pts[near] @ rot.T + trans
+        d2 = np.sum((pts - np.array([self.robot.x, self.robot.y])) ** 2, axis=1)
+        out = pts[d2 <= self.config.oracle.range_m ** 2] @ rot.T + trans
+        out.setflags(write=False)  # shared between reads: nobody may change it in place
+        self._obstacle_cache = (key, out)
+        return out
 
     def sensor_frame(self) -> SensorFrame:
         """What RobotIO.read() returns now."""

@@ -28,20 +28,23 @@ ROBOT_HEIGHT_M = 0.30
 ROBOT_CLEARANCE_M = 0.02
 ROBOT_RADIUS_M = 0.5 * math.hypot(ROBOT_LENGTH_M, ROBOT_WIDTH_M)  # bounding circle, 0.42 m
 
-# People: shoulders 0.45 m wide, 0.28 m deep, 1.75 m tall; a tapered convex hull (legs, hips,
-# shoulders, head) so that scans of a person look like a person and not like a pipe.
+# People: shoulders 0.45 m wide, about 0.26 m deep, 1.73 m tall, built from primitives: two legs
+# and two torso halves (upright capsules side by side, so the torso's cross-section is a
+# 0.45 x 0.26 m rounded oblong, not a circle) and a head. A scan of a person shows legs below
+# the hips and a torso above, as on a real LiDAR. Primitives, not a convex hull: pybullet's
+# ray test against a 96-vertex hull costs ~6.5 us a ray, against these ~3.5 us.
 PERSON_SHOULDER_M = 0.45
-PERSON_DEPTH_M = 0.28
-PERSON_HEIGHT_M = 1.75
+PERSON_DEPTH_M = 0.26
+PERSON_HEIGHT_M = 1.73
 PERSON_RADIUS_M = 0.5 * PERSON_SHOULDER_M  # bounding circle for culling and quick tests
-_PERSON_PROFILE = (  # (z, half-depth along facing x, half-width across y)
-    (0.00, 0.10, 0.16),
-    (0.85, 0.12, 0.19),
-    (1.20, 0.13, 0.21),
-    (1.45, 0.14, 0.225),
-    (1.58, 0.08, 0.09),
-    (1.75, 0.09, 0.08),
+# (radius, cylinder length, (x, y, z) centre) of each upright capsule, then the head sphere
+_PERSON_CAPSULES = (
+    (0.085, 0.70, (0.0, 0.10, 0.435)),   # legs: z 0.0 .. 0.87
+    (0.085, 0.70, (0.0, -0.10, 0.435)),
+    (0.13, 0.36, (0.0, 0.095, 1.16)),    # torso halves: z 0.85 .. 1.47, 0.45 m across
+    (0.13, 0.36, (0.0, -0.095, 1.16)),
 )
+_PERSON_HEAD = (0.105, (0.0, 0.0, 1.625))  # z up to 1.73
 _PARK_Z = -50.0  # where absent people wait, below the ground, out of every ray's way
 
 
@@ -149,9 +152,13 @@ class World:
             physicsClientId=c)
         self.robot_body = pb.createMultiBody(0, robot_shape, physicsClientId=c)
 
-        ring = np.linspace(0.0, 2 * math.pi, 16, endpoint=False)
-        verts = [[a * math.cos(r), b * math.sin(r), z] for z, a, b in _PERSON_PROFILE for r in ring]
-        person_shape = pb.createCollisionShape(pb.GEOM_MESH, vertices=verts, physicsClientId=c)
+        caps = list(_PERSON_CAPSULES)
+        person_shape = pb.createCollisionShapeArray(
+            shapeTypes=[pb.GEOM_CAPSULE] * len(caps) + [pb.GEOM_SPHERE],
+            radii=[r for r, _, _ in caps] + [_PERSON_HEAD[0]],
+            lengths=[ln for _, ln, _ in caps] + [0.0],
+            collisionFramePositions=[list(pos) for _, _, pos in caps] + [list(_PERSON_HEAD[1])],
+            physicsClientId=c)
         self.person_bodies: dict[int, int] = {}
         for pid in person_ids:
             self.person_bodies[pid] = pb.createMultiBody(0, person_shape, basePosition=[0, 0, _PARK_Z],

@@ -46,7 +46,7 @@ class DetectPeople(Skill):
                          description="checkpoint path for the learned detector"),
         "cluster_tolerance_m": Param(float, default=0.1, minimum=0.02, maximum=0.5,
                                      description="clustering cell size (points closer join)"),
-        "max_range_m": Param(float, default=15.0, minimum=1.0,
+        "max_range_m": Param(float, default=12.0, minimum=1.0,
                              description="ignore returns farther than this"),
         "birth_hits": Param(int, default=3, minimum=1,
                             description="scans with a hit before a track is reported"),

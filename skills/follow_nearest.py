@@ -24,15 +24,17 @@ def beside_point(person: Track, robot_xy: np.ndarray, offset_m: float, side: str
     """A point ``offset_m`` to the side of the person, across their walking direction.
 
     The side is the one the robot is on (``auto``), so the robot never cuts in front of the
-    person to reach the other side; a standing person's "direction" is taken from the robot.
+    person to reach the other side. Beside a standing person means ``offset_m`` from them
+    toward the robot: a side defined from the robot's bearing would turn as the robot moves
+    and make it circle the person.
     """
     p = person.position
-    if person.speed > 0.2:
-        heading = person.velocity / person.speed
-    else:
-        away = p - robot_xy
-        n = float(np.linalg.norm(away))
-        heading = away / n if n > 1e-6 else np.array([1.0, 0.0])
+    if person.speed <= 0.2:
+        # standing: keep offset_m from them on the line to the robot ("beside" has no direction)
+        to_robot = robot_xy - p
+        n = float(np.linalg.norm(to_robot))
+        return p + offset_m * (to_robot / n if n > 1e-6 else np.array([-1.0, 0.0]))
+    heading = person.velocity / person.speed
     left = np.array([-heading[1], heading[0]])
     if side == "left":
         sign = 1.0

@@ -75,7 +75,7 @@ class FakeServer:
 
         self.httpd = ThreadingHTTPServer(("127.0.0.1", 0), Handler)
         self.httpd.daemon_threads = True
-        self.thread = threading.Thread(target=self.httpd.serve_forever, daemon=True)
+        self.thread = threading.Thread(target=self.httpd.serve_forever, kwargs={"poll_interval": 0.05}, daemon=True)
         self.thread.start()
         self.base_url = f"http://127.0.0.1:{self.httpd.server_address[1]}/v1"
 
@@ -110,7 +110,7 @@ def test_good_group_answer_and_request_shape(server, reasoner_for):
     answer = reasoner.identify_group(scene, previous=Group(frozenset({1, 2}), 9.0))
     assert answer.ok, answer.error
     assert answer.group.members == frozenset({1, 2, 3})
-    assert answer.t == scene.t and answer.prompt_version == "identify_group@3"
+    assert answer.t == scene.t and answer.prompt_version == "identify_group@1"
     assert answer.reasoning.startswith("1, 2 and 3")
     assert answer.backend.endswith("openai:test-vlm")
 
@@ -196,6 +196,7 @@ def test_garbage_http_body_is_a_transport_error(server, reasoner_for):
     server.mode = "garbage"
     answer = reasoner_for(max_retries=0).identify_group(group_scene(), previous=None)
     assert not answer.ok and answer.group is None
+    assert answer.error.startswith("transport")
 
 
 def test_key_never_logged_or_in_errors(server, reasoner_for, caplog):
@@ -225,3 +226,45 @@ def test_local_server_without_key(server, monkeypatch):
     assert reasoner.identify_group(group_scene(), None).ok
     assert server.headers[-1]["authorization"] == "Bearer EMPTY"
     assert server.requests[-1]["response_format"] == {"type": "json_object"}
+
+
+def test_skill_with_openai_profile_from_config(server, monkeypatch, tmp_path):
+    """Config profile -> OpenAIBackend -> worker thread -> IdentifyGroup, against the loopback server."""
+    import py_trees
+
+    from bt_companion.tree.clock import ManualClock
+    from bt_companion.tree.context import Context
+    from bt_companion.tree.loader import load_tree
+    from bt_companion.tree.runtime import Runtime
+
+    monkeypatch.setenv("TEST_VLM_KEY", KEY)
+    server.content = json.dumps({"reasoning": "1 and 2 walk with the robot", "members": [1, 2]})
+    tree = tmp_path / "t.yaml"
+    tree.write_text(
+        "format: bt_companion/1\nmain: T\ntrees:\n  T:\n    root:\n      type: IdentifyGroup\n"
+        "      params: {reasoner: vlm}\n"
+        '      in: {tracks: "{tracks}", robot: "{robot}"}\n'
+        '      out: {group: "{group}", source: "{source}", stats: "{reasoner_stats}"}\n'
+    )
+    config = {"reasoners": {"vlm": {"backend": "openai", "base_url": server.base_url, "model": "test-vlm",
+                                    "api_key_env": "TEST_VLM_KEY", "timeout_s": 2.0, "image_px": 256}}}
+    clock = ManualClock(10.0)
+    rt = Runtime(tree=load_tree(tree), context=Context(io=None, clock=clock, config=config))
+    rt.setup()
+    bb = py_trees.blackboard.Blackboard
+    scene = group_scene()
+    try:
+        bb.set("/tracks", scene.tracks)
+        bb.set("/robot", scene.robot)
+        rt.tick_once()
+        assert bb.get("/source").startswith("geometric (fallback")
+        deadline = time.monotonic() + 5.0
+        while bb.get("/source") != "vlm:openai":
+            assert time.monotonic() < deadline, bb.get("/source")
+            time.sleep(0.02)
+            rt.tick_once()
+        assert bb.get("/group").members == frozenset({1, 2})
+        assert bb.get("/reasoner_stats")["calls"] == 1
+        assert len(server.requests) == 1
+    finally:
+        rt.shutdown()

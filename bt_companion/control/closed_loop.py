@@ -17,7 +17,7 @@ import numpy as np
 from bt_companion.control.cbf import cbf_margin
 from bt_companion.control.costmap import LocalCostmap
 from bt_companion.control.motion import step_pose
-from bt_companion.control.mppi import ControlResult, MPPICBF
+from bt_companion.control.mppi import MPPICBF, ControlResult
 from bt_companion.model import Goal, RobotState, Track
 
 

@@ -20,6 +20,7 @@ Euler), the same rule the shield and the tests use for the first step.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -95,20 +96,31 @@ def brake_accelerations(v0: np.ndarray, limits: MotionLimits, dt: float, horizon
     return (v - prev) / dt
 
 
+def clamp_channels(t: torch.Tensor, lo: Sequence[float], hi: Sequence[float]) -> torch.Tensor:
+    """Clamp each (K, T) channel of a (3, K, T) tensor in place to scalar bounds.
+
+    Why not ``torch.clamp(t, lo, hi)`` with broadcast tensor bounds: on the CPU that takes
+    a slow generic path, about 20x slower than three scalar clamps over contiguous blocks.
+    """
+    for c in range(t.shape[0]):
+        t[c].clamp_(lo[c], hi[c])
+    return t
+
+
 def rollout(
     accel: torch.Tensor,
     v0: torch.Tensor,
     pose0: tuple[float, float, float],
     dt: float,
-    v_min: torch.Tensor,
-    v_max: torch.Tensor,
+    v_min: Sequence[float],
+    v_max: Sequence[float],
     out: dict[str, torch.Tensor] | None = None,
 ) -> dict[str, torch.Tensor]:
     """Integrate (3, K, T) clamped accelerations into velocities and poses, vectorised.
 
     Channel-first layout: ``accel[0]`` is the (K, T) block of x accelerations, so every
-    elementwise op below runs on contiguous memory. ``v0``, ``v_min`` and ``v_max`` are
-    (3, 1, 1). Returns a dict of (K, T) tensors ``x``, ``y``, ``yaw`` (pose *after* each step)
+    elementwise op below runs on contiguous memory. ``v0`` is a (3, 1, 1) tensor, ``v_min``
+    and ``v_max`` three floats each. Returns a dict of (K, T) tensors ``x``, ``y``, ``yaw`` (pose *after* each step)
     and the (3, K, T) velocities ``v`` applied during each step. ``out`` holds buffers of
     those shapes (plus ``c``, ``s``, ``tmp`` (K, T)) to write into; the controller
     pre-allocates them once. Without it, new tensors are made.
@@ -121,7 +133,7 @@ def rollout(
     x0, y0, yaw0 = pose0
     torch.cumsum(accel, dim=2, out=v)
     v.mul_(dt).add_(v0)
-    torch.clamp(v, v_min, v_max, out=v)
+    clamp_channels(v, v_min, v_max)
     vx, vy, wz = v[0], v[1], v[2]
     # heading after each step, then the heading at the start of it for the Euler position step
     torch.cumsum(wz, dim=1, out=yaw)
@@ -138,6 +150,25 @@ def rollout(
     tmp.addcmul_(c, vy)
     torch.cumsum(tmp, dim=1, out=y)
     y.mul_(dt).add_(y0)
+    return out
+
+
+def rollout_one(
+    accel: np.ndarray, v0: np.ndarray, pose0: tuple[float, float, float], dt: float, limits: MotionLimits
+) -> np.ndarray:
+    """The same closed form for one (3, T) sequence in float64: (T, 3) poses after each step.
+
+    The controller checks and publishes its nominal plan with this: for a single sequence
+    thirty-element numpy ops cost a microsecond each, a torch dispatch several.
+    """
+    v = np.clip(v0[:, None] + dt * np.cumsum(accel, axis=1), limits.v_min[:, None], limits.v_max[:, None])
+    yaw = pose0[2] + dt * np.cumsum(v[2])
+    start = yaw - dt * v[2]
+    c, s = np.cos(start), np.sin(start)
+    out = np.empty((accel.shape[1], 3))
+    out[:, 0] = pose0[0] + dt * np.cumsum(c * v[0] - s * v[1])
+    out[:, 1] = pose0[1] + dt * np.cumsum(s * v[0] + c * v[1])
+    out[:, 2] = yaw
     return out
 
 

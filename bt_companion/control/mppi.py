@@ -34,7 +34,13 @@ import torch
 
 from bt_companion.control.cbf import ShieldResult, predict_people, shield
 from bt_companion.control.costmap import LocalCostmap
-from bt_companion.control.motion import MotionLimits, brake_accelerations, rollout
+from bt_companion.control.motion import (
+    MotionLimits,
+    brake_accelerations,
+    clamp_channels,
+    rollout,
+    rollout_one,
+)
 from bt_companion.model import Goal, RobotState, Track, VelocityCommand
 
 
@@ -130,8 +136,10 @@ class MPPICBF:
         self._k, self._t = k, t
         col = lambda v: torch.tensor(v, dtype=f32, device=dev).view(3, 1, 1)  # noqa: E731
         self._a_max = col(self.limits.a_max)
-        self._v_min = col(self.limits.v_min)
-        self._v_max = col(self.limits.v_max)
+        self._v_min = tuple(float(v) for v in self.limits.v_min)
+        self._v_max = tuple(float(v) for v in self.limits.v_max)
+        self._a_hi = tuple(float(v) for v in self.limits.a_max)
+        self._a_lo = tuple(-v for v in self._a_hi)
         sigma = torch.tensor(cfg.noise_sigma, dtype=f32).view(3, 1, 1)
         self._ctrl_scale = (cfg.temperature / sigma**2).view(3, 1).to(dev)  # lambda Sigma^-1 (diagonal)
         self._w_acc = col(cfg.w_acc)
@@ -148,12 +156,12 @@ class MPPICBF:
         self._pool_n = pool_n
         self._rng = np.random.default_rng(cfg.seed)
         self._buf = self._alloc(k)
-        self._nbuf = self._alloc(1)
         self._grid_key: tuple | None = None
         self._grid: torch.Tensor | None = None
         self._grid_src: np.ndarray | None = None
         # the nominal acceleration sequence, channel first like the samples: (3, T)
         self.U = torch.zeros((3, t), dtype=f32, device=dev)
+        self._ctrl_const = torch.zeros((), dtype=f32, device=dev)
         self._v_prev: np.ndarray | None = None
         self._t_prev: float | None = None
 
@@ -163,7 +171,6 @@ class MPPICBF:
         kt = lambda: torch.empty((k, t), dtype=f32, device=dev)  # noqa: E731
         return {
             "a": torch.empty((3, k, t), dtype=f32, device=dev),
-            "eps": torch.empty((3, k, t), dtype=f32, device=dev),
             "tmp3": torch.empty((3, k, t), dtype=f32, device=dev),
             "v": torch.empty((3, k, t), dtype=f32, device=dev),
             "x": kt(), "y": kt(), "yaw": kt(), "c": kt(), "s": kt(), "tmp": kt(), "tmp2": kt(),
@@ -218,43 +225,35 @@ class MPPICBF:
         b = self._buf
         off = int(self._rng.integers(0, self._pool_n + 1))
         noise = self._pool[:, off: off + k]
-        a, eps = b["a"], b["eps"]
+        a = b["a"]
         u = self.U.unsqueeze(1)
         torch.add(noise, u, out=a)
-        torch.clamp(a, -self._a_max, self._a_max, out=a)
+        clamp_channels(a, self._a_lo, self._a_hi)
         a[:, 0].copy_(self.U)
         a[:, 1].copy_(torch.from_numpy(brake_accelerations(v0, lim, dt, t).T).to(a))
-        torch.sub(a, u, out=eps)
         rollout(a, v0_t, pose0, dt, self._v_min, self._v_max, out=b)
-        self._costs(b, a, eps, ctx)
+        self._costs(b, a, ctx)
 
+        offset = self._cost_offset(goal)  # before U moves on
         cost, w = b["cost"], b["w"]
-        beta = torch.min(cost)
-        torch.sub(cost, beta, out=w)
-        w.mul_(-1.0 / cfg.temperature).exp_()
-        w.div_(w.sum())
-        self.U.add_(torch.matmul(w, eps)).clamp_(-self._a_max[:, 0], self._a_max[:, 0])
-
-        # safety check of the averaged sequence against the best sample
         best = int(torch.argmin(cost))
-        nom = self._nbuf
-        nom["a"].copy_(u)
-        nom["eps"].zero_()
-        rollout(nom["a"], v0_t, pose0, dt, self._v_min, self._v_max, out=nom)
-        self._costs(nom, nom["a"], nom["eps"], ctx)
-        used_best = bool(nom["safety"][0] > b["safety"][best] + 1e-3)
+        beta = float(cost[best])
+        torch.mul(cost, -1.0 / cfg.temperature, out=w)
+        # U + sum_k w_k (a_k - U) = sum_k w_k a_k, since the weights sum to one
+        self.U.copy_(torch.matmul(torch.softmax(w, dim=0), a)).clamp_(-self._a_max[:, 0], self._a_max[:, 0])
+
+        # the weighted average of a left and a right detour can run through the middle:
+        # when it scores worse on safety than the best sample, take the best sample instead
+        u_np = self.U.double().cpu().numpy()
+        poses = rollout_one(u_np, v0, pose0, dt, lim)
+        used_best = self._safety_one(poses, pose0, pred, costmap) > float(b["safety"][best]) + 1e-3
         if used_best:
             self.U.copy_(a[:, best])
-            src, row = b, best
-        else:
-            src, row = nom, 0
-        traj = np.empty((t + 1, 3))
-        traj[0] = pose0
-        traj[1:, 0] = src["x"][row].cpu().numpy()
-        traj[1:, 1] = src["y"][row].cpu().numpy()
-        traj[1:, 2] = src["yaw"][row].cpu().numpy()
+            u_np = self.U.double().cpu().numpy()
+            poses = rollout_one(u_np, v0, pose0, dt, lim)
+        traj = np.vstack([np.asarray(pose0)[None, :], poses])
 
-        v_nom = lim.clamp_velocity(v0 + dt * self.U[:, 0].double().cpu().numpy())
+        v_nom = lim.clamp_velocity(v0 + dt * u_np[:, 0])
         box = lim.admissible_box(v0, dt)
         res: ShieldResult = shield(
             v_nom, box, pose0, pred[:, 0], pred[:, 1] if len(pred) else pred[:, 0],
@@ -270,7 +269,7 @@ class MPPICBF:
             safe=res.feasible,
             cbf_margin=res.min_margin,
             trajectory=traj,
-            min_cost=float(beta),
+            min_cost=beta + offset,
             used_best_sample=used_best,
             people=len(people),
         )
@@ -299,8 +298,15 @@ class MPPICBF:
         return self._v_prev.copy()
 
     def _near(self, tracks: tuple[Track, ...], robot: RobotState) -> tuple[Track, ...]:
+        """People close enough to matter over the horizon; a non-finite track is an error, not skipped."""
         rng2 = self.config.people_range_m ** 2
-        return tuple(tr for tr in tracks if (tr.x - robot.x) ** 2 + (tr.y - robot.y) ** 2 <= rng2)
+        near = []
+        for tr in tracks:
+            if not all(math.isfinite(float(v)) for v in (tr.t, tr.x, tr.y, tr.vx, tr.vy)):
+                raise ValueError(f"non-finite track {tr.id}: t={tr.t} x={tr.x} y={tr.y} vx={tr.vx} vy={tr.vy}")
+            if (tr.x - robot.x) ** 2 + (tr.y - robot.y) ** 2 <= rng2:
+                near.append(tr)
+        return tuple(near)
 
     def _context(
         self, pose0: tuple[float, float, float], goal: Goal, pred: np.ndarray, costmap: LocalCostmap | None
@@ -309,9 +315,15 @@ class MPPICBF:
         cfg, dev = self.config, self.device
         ctx: dict = {"goal": (float(goal.x), float(goal.y)), "yaw_d": goal.yaw}
         if cfg.tracking_frame == "goal" and goal.yaw is not None:
-            ctx["rot"] = (math.cos(goal.yaw), math.sin(goal.yaw))
+            cg, sg = math.cos(goal.yaw), math.sin(goal.yaw)
         else:
-            ctx["rot"] = None
+            cg, sg = 1.0, 0.0
+        # w_x (c ex + s ey)^2 + w_y (-s ex + c ey)^2 = ex (qa ex + qc ey) + qb ey^2
+        ctx["quad"] = (
+            cfg.w_x * cg * cg + cfg.w_y * sg * sg,
+            cfg.w_x * sg * sg + cfg.w_y * cg * cg,
+            2.0 * (cfg.w_x - cfg.w_y) * cg * sg,
+        )
         if len(pred):
             px = torch.tensor(pred[:, :, 0], dtype=torch.float32, device=dev)
             py = torch.tensor(pred[:, :, 1], dtype=torch.float32, device=dev)
@@ -333,34 +345,35 @@ class MPPICBF:
                 ctx["grid"] = (self._grid, costmap.origin_x, costmap.origin_y, costmap.resolution, nx, ny)
         return ctx
 
-    def _costs(self, b: dict[str, torch.Tensor], a: torch.Tensor, eps: torch.Tensor, ctx: dict) -> None:
+    def _costs(self, b: dict[str, torch.Tensor], a: torch.Tensor, ctx: dict) -> None:
         """Fill b["cost"] (total) and b["safety"] (obstacle + CBF part) for every sample."""
         cfg = self.config
-        x, y, yaw, tmp, tmp2 = b["x"], b["y"], b["yaw"], b["tmp"], b["tmp2"]
+        x, y, yaw, tmp, tmp2, d1 = b["x"], b["y"], b["yaw"], b["tmp"], b["tmp2"], b["c"]
         cost, safety, tmp3 = b["cost"], b["safety"], b["tmp3"]
         k = x.shape[0]
         xd, yd = ctx["goal"]
-        # tracking
+        # tracking: w_x e_x'^2 + w_y e_y'^2 in the goal frame, as one quadratic form in odom errors
         torch.sub(x, xd, out=tmp)
         torch.sub(y, yd, out=tmp2)
-        if ctx["rot"] is not None:
-            cg, sg = ctx["rot"]
-            ex = tmp * cg + tmp2 * sg
-            torch.mul(tmp2, cg, out=tmp2)
-            tmp2.add_(tmp, alpha=-sg)
-            tmp.copy_(ex)
-        tmp.square_().mul_(cfg.w_x)
-        tmp.addcmul_(tmp2, tmp2, value=cfg.w_y)
+        qa, qb, qc = ctx["quad"]
+        torch.mul(tmp2, qc, out=d1)
+        d1.add_(tmp, alpha=qa).mul_(tmp)
+        d1.addcmul_(tmp2, tmp2, value=qb)
         if ctx["yaw_d"] is not None and cfg.w_yaw > 0:
+            # w_yaw (1 - cos): the constant is dropped here (it cancels in the weights) and
+            # added back to the reported cost by _cost_offset
             torch.sub(yaw, float(ctx["yaw_d"]), out=tmp2)
             tmp2.cos_()
-            tmp.add_(tmp2, alpha=-cfg.w_yaw).add_(cfg.w_yaw)
-        torch.sum(tmp, dim=1, out=cost)
-        # smoothness and MPPI control cost
-        torch.mul(a, a, out=tmp3)
-        tmp3.mul_(self._w_acc)
-        tmp3.addcmul_(eps, (self.U * self._ctrl_scale).unsqueeze(1))
-        cost.add_(tmp3.sum(dim=(0, 2)))
+            d1.add_(tmp2, alpha=-cfg.w_yaw)
+        torch.sum(d1, dim=1, out=cost)
+        # smoothness and MPPI control cost: sum a (w_acc a + lambda Sigma^-1 U), which is
+        # w_acc a^2 + lambda U Sigma^-1 (a - U) up to the per-call constant lambda U Sigma^-1 U
+        # (the same for every sample, so it cancels in the weights; _cost_offset adds it back)
+        us = (self.U * self._ctrl_scale).unsqueeze(1)
+        self._ctrl_const = (us.squeeze(1) * self.U).sum()
+        torch.addcmul(us, a, self._w_acc, out=tmp3)
+        tmp3.mul_(a)
+        cost.add_(tmp3[0].sum(dim=1)).add_(tmp3[1].sum(dim=1)).add_(tmp3[2].sum(dim=1))
         safety.zero_()
         # obstacles: one gather in a zero-bordered indicator grid
         if ctx["grid"] is not None:
@@ -371,24 +384,57 @@ class MPPICBF:
             torch.mul(y, inv, out=tmp2)
             tmp2.add_(1.0 - oy * inv).floor_().clamp_(0, ny + 1)
             tmp2.add_(tmp, alpha=ny + 2)
-            hits = torch.take(grid, tmp2.long())
+            # index_select on a flat grid is ~8x faster than torch.take on the CPU
+            hits = grid.index_select(0, tmp2.view(-1).long()).view(k, -1)
             safety.add_(hits.sum(dim=1), alpha=cfg.w_o)
         # CBF per person, people moving along their predicted paths
         if ctx["people"] is not None:
             px, py, h0 = ctx["people"]
             p = px.shape[0]
             h, d, q = self._people_buffers(k, p, b)
+            # h without the -r^2: relu(g h_prev - h) = relu(c - z) with z = h' - g h'_prev and
+            # c = (1 - g) r^2, and sum relu(c - z) = c N - sum min(z, c): three passes fewer
             torch.sub(x.unsqueeze(1), px.unsqueeze(0), out=h)
             h.square_()
             torch.sub(y.unsqueeze(1), py.unsqueeze(0), out=q)
-            h.addcmul_(q, q).sub_(cfg.person_radius**2)
+            h.addcmul_(q, q)
             g = 1.0 - cfg.cbf_gamma
-            torch.mul(h[:, :, :-1], g, out=d[:, :, 1:])
-            d[:, :, 1:].sub_(h[:, :, 1:])
-            torch.sub((h0 * g).unsqueeze(0), h[:, :, 0], out=d[:, :, 0])
-            d.clamp_(min=0.0)
-            safety.add_(d.view(k, -1).sum(dim=1), alpha=cfg.w_cbf)
+            torch.sub(h[:, :, 1:], h[:, :, :-1], alpha=g, out=d[:, :, 1:])
+            h0p = (h0 + cfg.person_radius**2).unsqueeze(0)  # h' at the start, same for every sample
+            torch.sub(h[:, :, 0], h0p, alpha=g, out=d[:, :, 0])
+            c = cfg.cbf_gamma * cfg.person_radius**2
+            d.clamp_(max=c)
+            viol = d.view(k, -1).sum(dim=1).mul_(-1.0).add_(c * p * self._t)
+            safety.add_(viol.clamp_(min=0.0), alpha=cfg.w_cbf)
         cost.add_(safety)
+
+    def _cost_offset(self, goal: Goal) -> float:
+        """What the per-sample sums of the last batch leave out: constants shared by all samples.
+
+        The facing cost's ``w_yaw`` per step, and minus MPPI's ``lambda U Sigma^-1 U`` (see
+        _costs). Adding it gives the textbook cost, which the benchmark compares with
+        pytorch_mppi's.
+        """
+        cfg = self.config
+        yaw = cfg.w_yaw * self._t if goal.yaw is not None and cfg.w_yaw > 0 else 0.0
+        return yaw - float(self._ctrl_const)
+
+    def _safety_one(
+        self, poses: np.ndarray, pose0: tuple[float, float, float], pred: np.ndarray,
+        costmap: LocalCostmap | None,
+    ) -> float:
+        """Obstacle + CBF cost of one (T, 3) pose sequence, the same terms ``_costs`` sums."""
+        cfg = self.config
+        total = 0.0
+        if costmap is not None:
+            total += cfg.w_o * float(np.count_nonzero(costmap.blocked(poses[:, :2], cfg.tau)))
+        if len(pred):
+            xy = np.vstack([np.asarray(pose0[:2])[None, :], poses[:, :2]])  # (T+1, 2)
+            d = xy[None, :, :] - pred  # (P, T+1, 2)
+            h = np.einsum("ptk,ptk->pt", d, d) - cfg.person_radius**2
+            viol = (1.0 - cfg.cbf_gamma) * h[:, :-1] - h[:, 1:]
+            total += cfg.w_cbf * float(np.sum(np.maximum(viol, 0.0)))
+        return total
 
     def goal_problem(
         self, robot: RobotState, goal: Goal, costmap: LocalCostmap | None, max_distance_m: float

@@ -34,6 +34,7 @@ from typing import Any
 
 import numpy as np
 from scipy import ndimage
+from scipy.spatial import cKDTree
 
 from bt_companion.model import Pose2D
 from bt_companion.perception.types import Detection, DetectionResult
@@ -44,24 +45,29 @@ class DetectorConfig:
     """Parameters of the classical detector; every distance in metres, heights above ground."""
 
     min_range_m: float = 0.35          # closer returns are the robot itself
-    max_range_m: float = 15.0          # crop: beyond this people get too few points
+    max_range_m: float = 12.0          # crop: beyond this people get too few points, walls look like them
     ground: str = "band"               # "band": z > ground_z_m; "plane": fit the ground first
     ground_z_m: float = 0.12           # height band floor (above the fitted ground)
     max_z_m: float = 3.0               # ignore points above (ceilings, branches)
     cell_m: float = 0.1                # clustering cell = cluster tolerance
-    min_points: int = 5                # a person has at least this many returns
-    person_max_width_m: float = 0.85   # one person's largest horizontal extent
+    voxel_m: float = 0.05              # keep one point per voxel (0: keep all)
+    min_points: int = 8                # a person has at least this many returns
+    person_split_width_m: float = 0.62  # a cluster longer than this may be several people
+    person_max_width_m: float = 0.75   # one person's largest horizontal extent
     person_min_width_m: float = 0.05
-    person_max_top_m: float = 1.85     # taller than this is not a person (the sim: people 1.75, walls 2.0)
+    person_max_top_m: float = 1.82     # taller than this is not a person (the sim: people 1.75, walls 2.0)
+    wall_support_z_m: float = 1.78     # returns above this (over any head) are evidence of a wall
     person_min_top_m: float = 1.3      # a fully visible person reaches this high (sim obstacles: 1.2)
     person_max_bottom_m: float = 0.9   # a person's cluster reaches down at least to here
     person_min_span_m: float = 0.3     # vertical extent of a person's points
     fov_up_deg: float = 52.0           # sensor's upper field-of-view limit
-    top_margin_m: float = 0.2          # slack under the field-of-view top in the height gate
+    top_margin_m: float = 0.08         # slack under the field-of-view top in the height gate
     split_separation_m: float = 0.4    # density peaks closer than this are one person
+    person_min_separation_m: float = 0.3  # two detections closer than this are one person
     split_smoothing_m: float = 0.08    # Gaussian sigma of the density used for splitting
     body_half_width_m: float = 0.19    # body ellipse: half the shoulder-to-shoulder width (mean over height)
     body_half_depth_m: float = 0.12    # body ellipse: half the chest-to-back depth
+    person_min_thickness_m: float = 0.012  # a body's visible arc is curved; a wall stretch is flat
     wall_max_residual_m: float = 0.025  # a long component this close to a line is a wall (2 cm noise)
     wall_min_length_m: float = 1.2
 
@@ -119,6 +125,58 @@ def grid_cells(xy: np.ndarray, cell_m: float) -> np.ndarray:
     return (uniq + 0.5) * cell_m
 
 
+def _pca2(xy: np.ndarray) -> tuple[np.ndarray, float, float, np.ndarray]:
+    """Mean, major and minor standard deviation and major axis of 2D points (closed form)."""
+    mean = xy.mean(axis=0)
+    d = xy - mean
+    n = max(xy.shape[0] - 1, 1)
+    sxx, syy, sxy = float(d[:, 0] @ d[:, 0]) / n, float(d[:, 1] @ d[:, 1]) / n, float(d[:, 0] @ d[:, 1]) / n
+    half_tr, det = 0.5 * (sxx + syy), sxx * syy - sxy * sxy
+    root = math.sqrt(max(half_tr * half_tr - det, 0.0))
+    big, small = half_tr + root, max(half_tr - root, 0.0)
+    angle = 0.5 * math.atan2(2.0 * sxy, sxx - syy)
+    return mean, math.sqrt(big), math.sqrt(small), np.array([math.cos(angle), math.sin(angle)])
+
+
+def _major_extent(xy: np.ndarray) -> tuple[float, np.ndarray]:
+    """Length of ``xy`` along its principal axis, and that axis (unit vector)."""
+    if xy.shape[0] < 2:
+        return 0.0, np.array([1.0, 0.0])
+    mean, _, _, axis = _pca2(xy)
+    along = (xy - mean) @ axis
+    return float(along.max() - along.min()), axis
+
+
+class _TallPoints:
+    """Returns above person height, indexed, to recognise wall fragments between them.
+
+    Far from the sensor the beams are sparse, and a stretch of wall can miss the band
+    above person height; cut from the tall cells around it, such a stretch looks like a
+    person-sized cluster. It is told apart by lying on the line of the tall wall returns
+    beside it, where any person stands at least a body's depth in front of that line.
+    """
+
+    def __init__(self, xy: np.ndarray) -> None:
+        self.xy = xy
+        self.tree = cKDTree(xy)
+
+    def continues_line(self, piece_xy: np.ndarray, sensor_xy: np.ndarray, max_offset_m: float = 0.06) -> bool:
+        """Whether ``piece_xy`` lies on the straight run of wall returns around it."""
+        centre = piece_xy.mean(axis=0)
+        # far away the beams are sparse: look wider for support
+        radius_m = max(0.8, 0.1 * float(np.hypot(*(centre - sensor_xy))))
+        near = self.tree.query_ball_point(centre, radius_m)
+        if len(near) < 4:
+            return False
+        local = self.xy[near]
+        mean = local.mean(axis=0)
+        evals, evecs = np.linalg.eigh(np.cov((local - mean).T))
+        if math.sqrt(max(float(evals[0]), 0.0)) > 0.05:
+            return False  # not a straight stretch (a corner, a cluster of poles)
+        normal = evecs[:, 0]
+        return float(np.abs((piece_xy - mean) @ normal).mean()) < max_offset_m
+
+
 class ClassicalDetector:
     """Grid-clustering people detector (see the module docstring for the why)."""
 
@@ -134,17 +192,18 @@ class ClassicalDetector:
         pts = self.preprocess(points, sensor)
         if pts.shape[0] == 0:
             return DetectionResult(detections=(), obstacles=np.zeros((0, 2)))
-        labels, n_comp = self._components(pts[:, :2])
+        labels, n_comp = self._components(pts)
         order = np.argsort(labels, kind="stable")
+        pts = pts[order]
         bounds = np.searchsorted(labels[order], np.arange(n_comp + 2))
         detections: list[Detection] = []
-        obstacle_parts: list[np.ndarray] = []
+        obstacle_parts: list[np.ndarray] = [pts[: bounds[1], :2]]  # label 0: tall cells
         sxy = np.array([sensor.x, sensor.y])
-        for comp in range(1, n_comp + 1):
-            members = pts[order[bounds[comp]:bounds[comp + 1]]]
-            if members.shape[0] == 0:
-                continue
-            found = self._people_in_component(members, sxy, sensor_z_m)
+        tall_xy = pts[pts[:, 2] > cfg.wall_support_z_m, :2]
+        tall = _TallPoints(tall_xy) if tall_xy.shape[0] else None
+        for comp in self._candidate_components(pts, bounds, n_comp, sxy, sensor_z_m, obstacle_parts):
+            members = pts[bounds[comp]:bounds[comp + 1]]
+            found = self._people_in_component(members, sxy, sensor_z_m, tall)
             if found is None:
                 obstacle_parts.append(members[:, :2])
                 continue
@@ -155,10 +214,57 @@ class ClassicalDetector:
         obstacles = (
             grid_cells(np.concatenate(obstacle_parts), cfg.cell_m) if obstacle_parts else np.zeros((0, 2))
         )
-        return DetectionResult(detections=tuple(detections), obstacles=obstacles)
+        return DetectionResult(detections=self._suppress_twins(detections), obstacles=obstacles)
+
+    def _suppress_twins(self, detections: list[Detection]) -> tuple[Detection, ...]:
+        """Drop the smaller of two detections closer than two bodies can stand.
+
+        Splitting a partly hidden body can leave a sliver beside it; as a detection of its
+        own it would feed a spurious track, or be taken by a hidden neighbour's track.
+        """
+        keep: list[Detection] = []
+        min_sep = self.config.person_min_separation_m
+        for det in sorted(detections, key=lambda d: -d.n_points):
+            if all(math.hypot(det.x - k.x, det.y - k.y) >= min_sep for k in keep):
+                keep.append(det)
+        return tuple(keep)
+
+    def _candidate_components(self, pts: np.ndarray, bounds: np.ndarray, n_comp: int, sensor_xy: np.ndarray,
+                              sensor_z_m: float, obstacle_parts: list[np.ndarray]) -> list[int]:
+        """Labels of components that may hold a person; the others go to ``obstacle_parts``.
+
+        The gates on count, top and bottom are necessary for every piece a component
+        could be split into (a piece is never taller, lower or nearer than its
+        component), so they are checked for all components at once, vectorised, and
+        only the survivors pay for the per-component work.
+        """
+        cfg = self.config
+        if n_comp == 0:
+            return []
+        starts = bounds[1:n_comp + 1]
+        counts = np.diff(bounds[1:n_comp + 2])
+        z = pts[:, 2]
+        top = np.maximum.reduceat(z[bounds[1]:], starts - bounds[1])
+        bottom = np.minimum.reduceat(z[bounds[1]:], starts - bounds[1])
+        rel = pts[bounds[1]:, :2] - sensor_xy
+        near = np.sqrt(np.minimum.reduceat((rel * rel).sum(axis=1), starts - bounds[1]))
+        visible_top = sensor_z_m + near * math.tan(math.radians(cfg.fov_up_deg))
+        ok = (
+            (counts >= cfg.min_points)
+            & (top >= np.minimum(cfg.person_min_top_m, visible_top - cfg.top_margin_m))
+            & (bottom <= cfg.person_max_bottom_m)
+        )
+        rejected = np.flatnonzero(~ok) + 1
+        if rejected.size:
+            obstacle_parts.append(np.concatenate([pts[bounds[c]:bounds[c + 1], :2] for c in rejected]))
+        return (np.flatnonzero(ok) + 1).tolist()
 
     def preprocess(self, points: np.ndarray, sensor: Pose2D) -> np.ndarray:
-        """Finite points inside the range crop and the height band, z as height above ground."""
+        """Finite points inside the range crop and the height band, z as height above ground.
+
+        With ``voxel_m`` > 0 one point per voxel is kept: a person a metre away returns
+        thousands of points that say no more about where they stand than a few hundred.
+        """
         cfg = self.config
         pts = finite_rows(points).astype(np.float64, copy=False)
         if pts.shape[0] == 0:
@@ -175,41 +281,63 @@ class ClassicalDetector:
             (r2 >= cfg.min_range_m**2) & (r2 <= cfg.max_range_m**2)
             & (pts[:, 2] > cfg.ground_z_m) & (pts[:, 2] < cfg.max_z_m)
         )
-        return pts[keep]
+        pts = pts[keep]
+        if cfg.voxel_m > 0 and pts.shape[0]:
+            v = np.floor(pts / cfg.voxel_m).astype(np.int64)
+            v -= v.min(axis=0)
+            key = (v[:, 0] * (v[:, 1].max() + 1) + v[:, 1]) * (v[:, 2].max() + 1) + v[:, 2]
+            o = np.argsort(key)  # unstable is fine: any point of a voxel may stand for it
+            ks = key[o]
+            first = np.ones(ks.shape[0], dtype=bool)
+            first[1:] = ks[1:] != ks[:-1]
+            pts = pts[np.sort(o[first])]
+        return pts
 
     # -- clustering ----------------------------------------------------------------
-    def _components(self, xy: np.ndarray) -> tuple[np.ndarray, int]:
-        """Label every point with its 8-connected grid component (1..n)."""
-        cell = self.config.cell_m
-        idx = np.floor(xy / cell).astype(np.int64)
-        lo = idx.min(axis=0)
-        idx -= lo
+    def _components(self, pts: np.ndarray) -> tuple[np.ndarray, int]:
+        """Label every point with its 8-connected grid component (1..n); 0 for tall cells.
+
+        A cell holding a return above ``person_max_top_m`` belongs to something taller
+        than a person (a wall, a pillar); it and its 8 neighbours go straight to the
+        obstacle layer. That cuts a person standing at a wall loose from it, and keeps
+        long walls out of the (costlier) splitting step.
+        """
+        cfg = self.config
+        idx = np.floor(pts[:, :2] / cfg.cell_m).astype(np.int64)
+        idx -= idx.min(axis=0)
         shape = tuple(int(v) + 1 for v in idx.max(axis=0))
         grid = np.zeros(shape, dtype=bool)
         grid[idx[:, 0], idx[:, 1]] = True
+        tall_pts = pts[:, 2] > cfg.person_max_top_m
+        if tall_pts.any():
+            tall = np.zeros(shape, dtype=bool)
+            tall[idx[tall_pts, 0], idx[tall_pts, 1]] = True
+            grid &= ~ndimage.binary_dilation(tall, structure=np.ones((3, 3), dtype=bool))
         lab, n = ndimage.label(grid, structure=np.ones((3, 3), dtype=bool))
         return lab[idx[:, 0], idx[:, 1]], int(n)
 
     def _people_in_component(
-        self, pts: np.ndarray, sensor_xy: np.ndarray, sensor_z_m: float
+        self, pts: np.ndarray, sensor_xy: np.ndarray, sensor_z_m: float, tall: _TallPoints | None
     ) -> tuple[list[Detection], np.ndarray] | None:
         """People in one component and its leftover points; None when it is all obstacle."""
         cfg = self.config
         if pts.shape[0] < cfg.min_points:
             return None
         xy = pts[:, :2]
-        extent = float(np.hypot(*(xy.max(axis=0) - xy.min(axis=0))))
-        if extent <= cfg.person_max_width_m:
+        extent, axis = _major_extent(xy)
+        if extent <= cfg.person_split_width_m:
             pieces = [np.arange(pts.shape[0])]
         else:
             if self._is_wall(xy):
                 return None
-            pieces = self._split(xy)
+            pieces = self._split(xy, extent, axis)
         people: list[Detection] = []
         rest: list[np.ndarray] = []
         for piece in pieces:
             sub = pts[piece]
             det = self._gate_and_centre(sub, sensor_xy, sensor_z_m)
+            if det is not None and tall is not None and tall.continues_line(sub[:, :2], sensor_xy):
+                det = None
             if det is None:
                 rest.append(sub)
             else:
@@ -220,48 +348,56 @@ class ClassicalDetector:
     def _is_wall(self, xy: np.ndarray) -> bool:
         """A long, straight component: a wall or a box side, never a row of bodies (which curve)."""
         cfg = self.config
-        centred = xy - xy.mean(axis=0)
-        cov = centred.T @ centred / max(xy.shape[0] - 1, 1)
-        evals, evecs = np.linalg.eigh(cov)
-        major = evecs[:, 1]
-        along = centred @ major
-        length = float(along.max() - along.min())
-        resid = math.sqrt(max(float(evals[0]), 0.0))
-        return length >= cfg.wall_min_length_m and resid <= cfg.wall_max_residual_m
+        length, _ = _major_extent(xy)
+        return length >= cfg.wall_min_length_m and _pca2(xy)[2] <= cfg.wall_max_residual_m
 
-    def _split(self, xy: np.ndarray) -> list[np.ndarray]:
-        """Split a too-wide component at the peaks of its smoothed 2D point density."""
+    def _split(self, xy: np.ndarray, extent: float, axis: np.ndarray) -> list[np.ndarray]:
+        """Split a too-wide component at the peaks of its smoothed 2D point density.
+
+        Two people closer than ``split_separation_m`` (one passing the other) leave one
+        peak; a component that is still too wide for one body is then cut in two along
+        its major axis, so the tracker sees two detections and not one in between.
+        """
         cfg = self.config
         fine = 0.05
         lo = xy.min(axis=0)
         idx = np.floor((xy - lo) / fine).astype(np.int64)
         shape = tuple(int(v) + 1 for v in idx.max(axis=0))
-        hist = np.zeros(shape, dtype=np.float64)
-        np.add.at(hist, (idx[:, 0], idx[:, 1]), 1.0)
-        smooth = ndimage.gaussian_filter(hist, sigma=cfg.split_smoothing_m / fine, mode="constant")
+        hist = np.bincount(idx[:, 0] * shape[1] + idx[:, 1], minlength=shape[0] * shape[1])
+        smooth = ndimage.gaussian_filter(hist.reshape(shape).astype(np.float64), sigma=cfg.split_smoothing_m / fine,
+                                         mode="constant")
         size = 2 * round(cfg.split_separation_m / 2 / fine) + 1
         peaks_mask = (smooth == ndimage.maximum_filter(smooth, size=size, mode="constant")) & (
             smooth >= 0.1 * smooth.max()
         )
         pidx = np.argwhere(peaks_mask)
-        if pidx.shape[0] <= 1:
-            return [np.arange(xy.shape[0])]
         values = smooth[pidx[:, 0], pidx[:, 1]]
         cand = lo + (pidx[np.argsort(-values)] + 0.5) * fine
-        seeds: list[np.ndarray] = []
-        for c in cand:  # strongest first; drop plateau twins and near-duplicates
-            if all(np.hypot(*(c - s)) >= cfg.split_separation_m * 0.75 for s in seeds):
-                seeds.append(c)
-        centres = np.array(seeds)
+        keep = np.ones(cand.shape[0], dtype=bool)
+        min_sep = 0.75 * cfg.split_separation_m
+        for i in range(cand.shape[0]):  # strongest first; drop plateau twins and near-duplicates
+            if keep[i]:
+                near = np.hypot(*(cand[i + 1:] - cand[i]).T) < min_sep
+                keep[i + 1:] &= ~near
+        centres = cand[keep]
+        if centres.shape[0] <= 1:
+            if extent > cfg.person_max_width_m * 1.6:
+                return [np.arange(xy.shape[0])]  # far too big for two: leave it to the gates
+            along = (xy - xy.mean(axis=0)) @ axis
+            q1, q3 = np.quantile(along, [0.25, 0.75])
+            centres = xy.mean(axis=0) + np.outer([q1, q3], axis)
+        k = centres.shape[0]
         assign = np.zeros(xy.shape[0], dtype=np.int64)
         for _ in range(4):  # k-means refinement from the density seeds
-            d2 = ((xy[:, None, :] - centres[None, :, :]) ** 2).sum(axis=2)
-            assign = d2.argmin(axis=1)
-            for k in range(centres.shape[0]):
-                sel = assign == k
-                if sel.any():
-                    centres[k] = xy[sel].mean(axis=0)
-        return [np.flatnonzero(assign == k) for k in range(centres.shape[0]) if (assign == k).any()]
+            _, assign = cKDTree(centres).query(xy)
+            counts = np.bincount(assign, minlength=k)
+            used = counts > 0
+            for dim in range(2):
+                sums = np.bincount(assign, weights=xy[:, dim], minlength=k)
+                centres[used, dim] = sums[used] / counts[used]
+        order = np.argsort(assign, kind="stable")
+        cuts = np.searchsorted(assign[order], np.arange(1, k))
+        return [part for part in np.split(order, cuts) if part.size]
 
     # -- gating and centre ---------------------------------------------------------
     def _gate_and_centre(self, pts: np.ndarray, sensor_xy: np.ndarray, sensor_z_m: float) -> Detection | None:
@@ -271,8 +407,7 @@ class ClassicalDetector:
         if n < cfg.min_points:
             return None
         xy = pts[:, :2]
-        span_xy = xy.max(axis=0) - xy.min(axis=0)
-        width = float(np.hypot(*span_xy))
+        width, _ = _major_extent(xy)
         if width > cfg.person_max_width_m or width < cfg.person_min_width_m:
             return None
         z = pts[:, 2]
@@ -285,6 +420,8 @@ class ClassicalDetector:
         if top < min(cfg.person_min_top_m, visible_top - cfg.top_margin_m):
             return None
         if top - bottom < min(cfg.person_min_span_m, visible_top - cfg.ground_z_m - cfg.top_margin_m):
+            return None
+        if _pca2(xy)[2] < cfg.person_min_thickness_m:
             return None
         cx, cy = self.centre(xy, sensor_xy)
         score = min(1.0, n / (4.0 * cfg.min_points))

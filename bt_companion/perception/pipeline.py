@@ -45,7 +45,7 @@ class PeoplePerception:
         start = time.perf_counter()
         odom, sensor = sensor_to_odom(points, robot, extrinsic)
         result = self.detector.detect(odom, sensor, sensor_z_m=extrinsic.z)
-        tracks = self.tracker.step(t, result.positions())
+        tracks = self.tracker.step(t, result.positions(), np.array([sensor.x, sensor.y]))
         latency = (time.perf_counter() - start) * 1000.0
         return PerceptionOutput(
             t=t, tracks=tracks, obstacles=result.obstacles, detections=result, latency_ms=latency,

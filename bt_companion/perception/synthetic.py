@@ -104,7 +104,8 @@ def cast(
             ok = (disc >= 0) & (aa > 1e-12)
             t = np.full(d.shape[0], np.inf)
             t[ok] = (-b[ok] - np.sqrt(disc[ok])) / aa[ok]
-            z = origin[2] + t * d[:, 2]
+            with np.errstate(invalid="ignore"):  # inf * 0 for horizontal rays that miss
+                z = origin[2] + t * d[:, 2]
             hit = ok & (t > 0) & (z >= s.z0) & (z <= s.z1)
             best = np.where(hit & (t < best), t, best)
         else:

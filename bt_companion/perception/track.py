@@ -39,12 +39,17 @@ class TrackerConfig:
     meas_std_m: float = 0.08         # detection position noise
     accel_std: float = 1.5           # white-noise acceleration of a walking person
     init_speed_std: float = 1.0      # prior spread of a new track's velocity
-    gate_m: float = 1.0              # hard gate: never associate farther than this
+    gate_m: float = 0.7              # hard gate: never associate farther than this
     gate_chi2: float = 13.8          # statistical gate (chi-square, 2 dof, 99.9 %)
     birth_hits: int = 3              # hits before a track is confirmed and reported
     tentative_max_misses: int = 2    # a tentative track dies after this many missed scans
     death_timeout_s: float = 1.8     # a confirmed track dies this long after its last hit
     report_coast_s: float = 1.2      # coasting tracks are reported for this long
+    occluded_max_s: float = 60.0     # a track hidden behind a nearer person lives this long unseen
+    report_occluded_s: float = 60.0  # ... and is reported for this long (at its prediction)
+    max_pos_std_m: float = 0.6       # cap on a coasting track's position spread
+    occluder_half_width_m: float = 0.25  # shadow cast by a detected person
+    neighbour_radius_m: float = 1.5  # a hidden track walks with the visible people this close
     history_s: float = 4.0           # trajectory window kept per track
     max_speed_mps: float = 3.0       # velocity clamp: nobody in the sim runs faster
 
@@ -73,6 +78,8 @@ class _KalmanTrack:
         self.last_hit_t = t
         self.hits = 1
         self.misses = 0
+        self.last_seen_t = t  # last hit, or last scan at which it was judged hidden
+        self.occluded = False
         self.confirmed = cfg.birth_hits <= 1
         self.history: deque[tuple[float, float, float]] = deque()
         self.history.append((t, float(xy[0]), float(xy[1])))
@@ -94,6 +101,14 @@ class _KalmanTrack:
         self.x = f @ self.x
         self.p = f @ self.p @ f.T + qm
         self.t = t
+        # Bound the spread of a long-unseen track (D P D with D diagonal keeps P positive
+        # definite): past the hard gate a wider Gaussian only inflates its log-det cost.
+        for i, limit in ((0, cfg.max_pos_std_m), (1, cfg.max_pos_std_m), (2, cfg.init_speed_std),
+                         (3, cfg.init_speed_std)):
+            if self.p[i, i] > limit * limit:
+                k = limit / math.sqrt(self.p[i, i])
+                self.p[i, :] *= k
+                self.p[:, i] *= k
 
     def innovation(self, z: np.ndarray, r: float) -> tuple[np.ndarray, np.ndarray]:
         s = self.p[:2, :2] + r * np.eye(2)
@@ -111,6 +126,8 @@ class _KalmanTrack:
         self.hits += 1
         self.misses = 0
         self.last_hit_t = self.t
+        self.last_seen_t = self.t
+        self.occluded = False
         if self.hits >= cfg.birth_hits:
             self.confirmed = True
 
@@ -141,8 +158,14 @@ class PeopleTracker:
         self._tracks.clear()
         self._t = None
 
-    def step(self, t: float, detections: np.ndarray) -> tuple[Track, ...]:
+    def step(self, t: float, detections: np.ndarray, sensor_xy: np.ndarray | None = None) -> tuple[Track, ...]:
         """Fold in one scan's detections (M, 2) in odom at time ``t``; return reported tracks.
+
+        With ``sensor_xy`` (the sensor's position in odom) a confirmed track that is not
+        seen but lies in the shadow of a nearer detection is judged hidden rather than
+        gone: it keeps its ID for up to ``occluded_max_s`` and walks with the visible
+        people next to it, so a member walking behind another for seconds is not reborn
+        under a new ID (which downstream reads as someone leaving and a stranger joining).
 
         Scans must come in time order; a scan older than the previous one is refused,
         because running the filter backwards silently corrupts every velocity.
@@ -171,6 +194,9 @@ class PeopleTracker:
         for tr in self._tracks:
             if tr.id not in hit:
                 tr.misses += 1
+        if sensor_xy is not None:
+            self._mark_hidden([tr for tr in confirmed if tr.id not in hit],
+                              [tr for tr in confirmed if tr.id in hit], z, np.asarray(sensor_xy, dtype=float), t)
         self._tracks = [tr for tr in self._tracks if self._alive(tr, t)]
         for zi in np.flatnonzero(unmatched):
             self._tracks.append(_KalmanTrack(self._next_id, t, z[zi], cfg))
@@ -191,9 +217,11 @@ class PeopleTracker:
             if not tr.confirmed:
                 continue
             coast = self._t - tr.last_hit_t
-            if coast > cfg.report_coast_s:
+            limit = cfg.report_occluded_s if tr.occluded else cfg.report_coast_s
+            if coast > limit:
                 continue
-            conf = 1.0 if coast <= 0 else max(0.05, 1.0 - coast / cfg.death_timeout_s)
+            horizon = cfg.occluded_max_s if tr.occluded else cfg.death_timeout_s
+            conf = 1.0 if coast <= 0 else max(0.05, 1.0 - coast / horizon)
             out.append(Track(
                 id=tr.id, t=self._t, x=float(tr.x[0]), y=float(tr.x[1]),
                 vx=float(tr.x[2]), vy=float(tr.x[3]),
@@ -204,8 +232,39 @@ class PeopleTracker:
     def _alive(self, tr: _KalmanTrack, t: float) -> bool:
         cfg = self.config
         if tr.confirmed:
-            return t - tr.last_hit_t <= cfg.death_timeout_s
+            return t - tr.last_seen_t <= cfg.death_timeout_s and t - tr.last_hit_t <= cfg.occluded_max_s
         return tr.misses <= cfg.tentative_max_misses
+
+    def _mark_hidden(self, missed: list[_KalmanTrack], seen: list[_KalmanTrack], z: np.ndarray,
+                     sensor_xy: np.ndarray, t: float) -> None:
+        """Judge each missed confirmed track hidden (in a nearer detection's shadow) or not."""
+        cfg = self.config
+        if not missed:
+            return
+        if z.shape[0]:
+            rel = z - sensor_xy
+            rng = np.hypot(rel[:, 0], rel[:, 1])
+            bearing = np.arctan2(rel[:, 1], rel[:, 0])
+            shadow = np.arctan2(cfg.occluder_half_width_m, np.maximum(rng, 1e-3))
+        seen_xy = np.array([tr.x[:2] for tr in seen]).reshape(-1, 2)
+        seen_v = np.array([tr.x[2:] for tr in seen]).reshape(-1, 2)
+        for tr in missed:
+            tr.occluded = False
+            if t - tr.last_hit_t > cfg.occluded_max_s or z.shape[0] == 0:
+                continue
+            d = tr.x[:2] - sensor_xy
+            r_t = math.hypot(d[0], d[1])
+            b_t = math.atan2(d[1], d[0])
+            half_t = math.atan2(0.5 * cfg.occluder_half_width_m, max(r_t, 1e-3))
+            gap = np.abs(np.angle(np.exp(1j * (bearing - b_t))))
+            if not np.any((rng < r_t - 0.15) & (gap < shadow + half_t)):
+                continue
+            tr.occluded = True
+            tr.last_seen_t = t
+            if seen_xy.shape[0]:
+                close = np.hypot(*(seen_xy - tr.x[:2]).T) < cfg.neighbour_radius_m
+                if close.any():  # people walk with their group: borrow its velocity
+                    tr.x[2:] = 0.5 * tr.x[2:] + 0.5 * seen_v[close].mean(axis=0)
 
     def _assign(self, group: list[_KalmanTrack], z: np.ndarray) -> list[tuple[int, int]]:
         """Pairs (track index, detection index) of the gated minimum-cost assignment."""

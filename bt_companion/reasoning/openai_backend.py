@@ -70,7 +70,8 @@ class OpenAIBackend:
         self._temperature = temperature
         self._max_tokens = max_tokens
         self._response_format = response_format
-        self._errors = (openai.APIError, openai.OpenAIError)
+        # ValueError: a body that is not JSON, or not a chat completion (json, pydantic).
+        self._errors = (openai.APIError, openai.OpenAIError, ValueError)
         self._secret = key if api_key_env else None
         self._client = openai.OpenAI(
             api_key=key,

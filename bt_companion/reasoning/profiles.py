@@ -121,7 +121,8 @@ class LatencyModel:
                 raise ConfigError(f"{where}: latency 'paper' takes no other keys, got {sorted(value)}")
             model = str(value["paper"]).lower()
             if model not in PAPER_LATENCY_S:
-                raise ConfigError(f"{where}: latency paper model must be one of {sorted(PAPER_LATENCY_S)}, got {model!r}")
+                known = sorted(PAPER_LATENCY_S)
+                raise ConfigError(f"{where}: latency paper model must be one of {known}, got {model!r}")
             mean = PAPER_LATENCY_S[model]
             return cls(dist="lognormal", mean_s=mean, std_s=PAPER_LATENCY_CV * mean)
         if "fixed_s" in value:
@@ -195,14 +196,16 @@ def resolve_profile(config: Mapping[str, Any] | None, name: str) -> ReasonerProf
                 _logged_defaults.add(name)
                 log.warning("no 'reasoners' in the run config: reasoner 'vlm' resolves to 'offline' (geometric)")
             return ReasonerProfile(
-                name=name, backend="geometric", deadline_s=1.0,
+                name=name, backend="geometric", deadline_s=1.0, period_s=0.5,
                 resolved_from=None if name != "vlm" else "offline (no reasoners config)",
             )
         raise ConfigError(f"reasoner profile '{name}' is not defined: the run config has no 'reasoners' section")
     if not isinstance(reasoners, Mapping):
         raise ConfigError(f"config 'reasoners' must be a mapping of profile names, got {type(reasoners).__name__}")
     if name not in reasoners:
-        raise ConfigError(f"reasoner profile '{name}' is not defined in config 'reasoners' (defined: {sorted(reasoners)})")
+        raise ConfigError(
+            f"reasoner profile '{name}' is not defined in config 'reasoners' (defined: {sorted(reasoners)})"
+        )
     profile = reasoners[name]
     where = f"config reasoners.{name}"
     if not isinstance(profile, Mapping):
@@ -245,7 +248,7 @@ def resolve_profile(config: Mapping[str, Any] | None, name: str) -> ReasonerProf
         latency=latency,
         deadline_s=_positive(profile, "deadline_s", default_deadline, where),
         max_age_s=_positive(profile, "max_age_s", 5.0, where),
-        period_s=_positive(profile, "period_s", 1.0, where),
+        period_s=_positive(profile, "period_s", 0.5 if backend == "geometric" else 1.0, where),
         seed=seed,
     )
 

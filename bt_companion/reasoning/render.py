@@ -59,8 +59,9 @@ PALETTE = (
     (0, 90, 180),     # dark orange
 )
 FONT = cv2.FONT_HERSHEY_SIMPLEX
-PERSON_RADIUS_M = 0.25  # shoulders ~0.45 m wide
+PERSON_RADIUS_M = 0.2  # drawn a little under the ~0.45 m shoulder width, so neighbours stay apart
 ROBOT_SIZE_M = 0.6      # Scout Mini footprint ~0.61 x 0.58 m
+ARROW_S = 0.6           # a velocity arrow is as long as the distance walked in this time
 
 
 def person_colours(ids: object) -> dict[int, tuple[int, int, int]]:
@@ -140,9 +141,12 @@ class _Labels:
 
     def __init__(self, shape: tuple[int, ...]) -> None:
         self.busy = np.zeros(shape[:2], dtype=np.uint8)
+        self.centres: list[np.ndarray] = []  # people: a label must sit nearer its own than any other
 
-    def block_circle(self, c: np.ndarray, r: float) -> None:
+    def block_circle(self, c: np.ndarray, r: float, person: bool = True) -> None:
         cv2.circle(self.busy, _ipt(c), int(round(r)) + 2, 1, -1)
+        if person:
+            self.centres.append(np.asarray(c, dtype=float))
 
     def block_line(self, a: np.ndarray, b: np.ndarray, thick: int = 6) -> None:
         cv2.line(self.busy, _ipt(a), _ipt(b), 1, thick)
@@ -150,13 +154,13 @@ class _Labels:
     def place(self, img: np.ndarray, text: str, c: np.ndarray, r: float, scale: float,
               heading_px: np.ndarray | None = None) -> None:
         (w, h), base = cv2.getTextSize(text, FONT, scale, 2)
-        angles = np.deg2rad([45, 135, -45, -135, 90, -90, 0, 180])
+        angles = np.deg2rad([-45, -135, 45, 135, -90, 90, 0, 180])  # image y points down: -45 is up-right
         if heading_px is not None and np.linalg.norm(heading_px) > 0:
             ha = math.atan2(heading_px[1], heading_px[0])
             angles = np.array([ha + math.pi / 2, ha - math.pi / 2, ha + 3 * math.pi / 4, ha - 3 * math.pi / 4,
                                ha + math.pi / 4, ha - math.pi / 4, ha + math.pi, ha])
         best, best_cost = None, None
-        H, W = self.busy.shape
+        height, width = self.busy.shape
         for k, a in enumerate(angles):
             d = np.array([math.cos(a), math.sin(a)])
             # Box centre at distance so the box just clears the circle in direction d.
@@ -164,13 +168,17 @@ class _Labels:
             bc = c + d * reach
             x0, y0 = int(bc[0] - w / 2) - 2, int(bc[1] - h / 2) - 3
             x1, y1 = x0 + w + 4, y0 + h + base + 4
-            if x0 < 0 or y0 < 0 or x1 >= W or y1 >= H:
+            if x0 < 0 or y0 < 0 or x1 >= width or y1 >= height:
                 continue
             cost = int(self.busy[y0:y1, x0:x1].sum()) * 10 + k
+            others = [q for q in self.centres if np.linalg.norm(q - c) > 1e-6]
+            if others and min(float(np.linalg.norm(q - bc)) for q in others) < reach + 2:
+                cost += 100_000  # closer to someone else: the label would name the wrong person
             if best_cost is None or cost < best_cost:
                 best, best_cost = (x0, y0, x1, y1), cost
         if best is None:
-            x0, y0 = int(np.clip(c[0] + r, 0, W - w - 6)), int(np.clip(c[1] - r - h - 6, 0, H - h - base - 6))
+            x0 = int(np.clip(c[0] + r, 0, width - w - 6))
+            y0 = int(np.clip(c[1] - r - h - 6, 0, height - h - base - 6))
             best = (x0, y0, x0 + w + 4, y0 + h + base + 4)
         x0, y0, x1, y1 = best
         cv2.rectangle(img, (x0, y0), (x1, y1), WHITE, -1)
@@ -196,15 +204,18 @@ def render_group_image(
     robot_trail: np.ndarray | None = None,
     size_px: int = 768,
     trail_s: float = 4.0,
-    min_half_width_m: float = 5.0,
-    max_half_width_m: float = 15.0,
+    min_half_width_m: float = 4.0,
+    max_half_width_m: float = 10.0,
+    focus_m: float = 8.0,
 ) -> np.ndarray:
-    """The group-identification picture of ``scene`` (BGR, ``size_px`` square).
+    """The group-identification picture of ``scene`` (BGR, ``size_px`` wide).
 
-    The view is the robot's frame, centred on the robot and just large enough for every
-    person and trail (between ``min_half_width_m`` and ``max_half_width_m``); a person
-    beyond it is drawn hollow at the border with its distance, so every ID in the prompt
-    appears in the picture. ``robot_trail`` is a (K, 3) array of (t, x, y) in odom.
+    The view is the robot's frame, centred on the robot, just large enough for the people
+    within ``focus_m`` of it (half-width between ``min_half_width_m`` and
+    ``max_half_width_m``): the companion group is near the robot, and a far passer-by must
+    not shrink it to a dot. A person beyond the view is drawn hollow at the border with its
+    distance, so every ID in the prompt appears in the picture; trails are clipped at the
+    border. ``robot_trail`` is a (K, 3) array of (t, x, y) in odom.
     """
     robot = scene.robot
     c, s = math.cos(robot.yaw), math.sin(robot.yaw)
@@ -219,11 +230,9 @@ def render_group_image(
         h = h[h[:, 0] >= scene.t - trail_s] if len(h) else h
         pts = h[:, 1:3] if len(h) else np.zeros((0, 2))
         trails[tr.id] = (local(np.vstack([pts, tr.position])), h[:, 0] if len(h) else np.zeros(0))
-    extent = max(
-        [min_half_width_m - 1.0]
-        + [float(np.abs(p).max()) for p, _ in trails.values() if len(p)]
-    )
-    half = float(np.clip(extent + 1.0, min_half_width_m, max_half_width_m))
+    near = [float(np.abs(local(tr.position)).max()) for tr in scene.tracks
+            if np.linalg.norm(tr.position - robot.position) <= focus_m]
+    half = float(np.clip(max([0.0, *near]) + 1.5, min_half_width_m, max_half_width_m))
     header = 34
     img = np.full((size_px + header, size_px, 3), 255, np.uint8)
     view = _View(origin=np.zeros(2), scale=size_px / (2 * half), centre_px=(size_px / 2, header + size_px / 2))
@@ -266,7 +275,7 @@ def render_group_image(
     labels = _Labels(img.shape)
     robot_px = view.px(np.zeros(2))[0]
     robot_size = max(14.0, ROBOT_SIZE_M * ppm)
-    labels.block_circle(robot_px, robot_size * 0.75)
+    labels.block_circle(robot_px, robot_size * 0.75, person=False)
     placed: list[tuple[str, np.ndarray, np.ndarray | None]] = []
     for tr in scene.tracks:
         p = view.px(local(tr.position))[0]
@@ -274,7 +283,7 @@ def render_group_image(
             heading = None
             if tr.speed > 0.2:
                 v = tr.velocity @ to_robot.T
-                heading = np.array([v[0], -v[1]]) * ppm * 1.0
+                heading = np.array([v[0], -v[1]]) * ppm * ARROW_S
                 cv2.arrowedLine(img, _ipt(p), _ipt(p + heading), BLACK, 2, cv2.LINE_AA, tipLength=0.3)
                 labels.block_line(p, p + heading)
             _draw_body(img, p, radius, colours[tr.id])
@@ -340,6 +349,36 @@ class GridFrame:
         return np.linalg.solve(np.column_stack([self.u, self.v]), np.asarray(vec, dtype=float))
 
 
+@dataclass(frozen=True)
+class SpaceLayout:
+    """Pixel layout of the interaction-space picture: cell size, margins, where a cell lies."""
+
+    n_cols: int
+    n_rows: int
+    cell_px: float
+    margin: int
+    header: int
+
+    @classmethod
+    def of(cls, n_cols: int, n_rows: int, max_px: int = 760) -> SpaceLayout:
+        cell_px = float(np.clip(min(max_px / n_cols, max_px / n_rows), 22, 64))
+        return cls(n_cols, n_rows, cell_px, int(max(34, cell_px * 0.9)), 62)
+
+    @property
+    def width(self) -> int:
+        return int(2 * self.margin + self.n_cols * self.cell_px)
+
+    @property
+    def height(self) -> int:
+        return int(self.header + 2 * self.margin + self.n_rows * self.cell_px)
+
+    def cell_box(self, row: int, col: int) -> tuple[int, int, int, int]:
+        """(x0, y0, x1, y1) pixels of cell (row, col); row 1 is the bottom row."""
+        x0 = int(round(self.margin + (col - 1) * self.cell_px))
+        y0 = int(round(self.header + self.margin + (self.n_rows - row) * self.cell_px))
+        return x0, y0, int(round(x0 + self.cell_px)), int(round(y0 + self.cell_px))
+
+
 def render_space_image(
     scene: Scene,
     group: Group,
@@ -351,14 +390,10 @@ def render_space_image(
     """The interaction-space picture (BGR) with labelled rows and columns."""
     n, m = space.n_cols, space.n_rows
     frame = GridFrame.of(space)
-    cell_px = float(np.clip(min(max_px / n, max_px / m), 22, 64))
-    margin = int(max(34, cell_px * 0.9))
-    header = 62
-    width = int(2 * margin + n * cell_px)
-    height = int(header + 2 * margin + m * cell_px)
+    lay = SpaceLayout.of(n, m, max_px)
+    cell_px, margin, header, width, height = lay.cell_px, lay.margin, lay.header, lay.width, lay.height
     img = np.full((height, width, 3), 255, np.uint8)
-    # grid (col, row) -> px: col c spans [margin + (c-1.5+1)*...]; centre of col c at margin + (c-0.5)*cell_px.
-    ox, oy = margin, header + margin
+    ox, oy = margin, header + margin  # top-left corner of the grid; column c's centre is at ox + (c - 0.5) cell_px
 
     def px(g: np.ndarray) -> np.ndarray:
         g = np.asarray(g, dtype=float).reshape(-1, 2)
@@ -368,8 +403,7 @@ def render_space_image(
     # Cells.
     for row in range(1, m + 1):
         for col in range(1, n + 1):
-            x0, y0 = int(round(ox + (col - 1) * cell_px)), int(round(oy + (m - row) * cell_px))
-            x1, y1 = int(round(x0 + cell_px)), int(round(y0 + cell_px))
+            x0, y0, x1, y1 = lay.cell_box(row, col)
             if not space.is_safe(row, col):
                 cv2.rectangle(img, (x0, y0), (x1, y1), UNSAFE_FILL, -1)
                 k = int(cell_px * 0.18)
@@ -426,10 +460,10 @@ def render_space_image(
     robot_dir = frame.direction(np.array([math.cos(scene.robot.yaw), math.sin(scene.robot.yaw)]))
     robot_size = max(12.0, ROBOT_SIZE_M * ppm)
     _draw_robot(img, rp, math.atan2(robot_dir[1], robot_dir[0]), robot_size)
-    labels.block_circle(rp, robot_size * 0.75)
+    labels.block_circle(rp, robot_size * 0.75, person=False)
     if previous is not None and 1 <= previous.row <= m and 1 <= previous.col <= n:
-        x0, y0 = int(round(ox + (previous.col - 1) * cell_px)), int(round(oy + (m - previous.row) * cell_px))
-        cv2.rectangle(img, (x0 + 2, y0 + 2), (int(x0 + cell_px) - 2, int(y0 + cell_px) - 2), PREVIOUS, 3)
+        x0, y0, x1, y1 = lay.cell_box(previous.row, previous.col)
+        cv2.rectangle(img, (x0 + 2, y0 + 2), (x1 - 2, y1 - 2), PREVIOUS, 3)
     for text, p in placed:
         labels.place(img, text, p, radius, font)
 

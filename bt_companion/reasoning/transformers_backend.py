@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import io
 import logging
+import threading
 from pathlib import Path
 from typing import Any
 
@@ -99,6 +100,9 @@ class TransformersBackend:
                 f"the model expects {self.model.config.image_token_id}"
             )
         self._merge = int(getattr(self.image_processor, "merge_size", 2))
+        # The group and cell questions arrive on two worker threads; one model generates one
+        # answer at a time (on a GPU two would only share it, and double the memory).
+        self._lock = threading.Lock()
         self._eos = [self.tokenizer.convert_tokens_to_ids("<|im_end|>")]
         if self.tokenizer.eos_token_id is not None:
             self._eos.append(self.tokenizer.eos_token_id)
@@ -124,7 +128,7 @@ class TransformersBackend:
     def complete(self, request: VlmRequest) -> str:
         inputs = self.encode(request)
         try:
-            with self._torch.inference_mode():
+            with self._lock, self._torch.inference_mode():
                 out = self.model.generate(
                     **inputs, max_new_tokens=self.max_new_tokens, do_sample=False, eos_token_id=self._eos,
                     pad_token_id=self._eos[0],

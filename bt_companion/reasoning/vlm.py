@@ -12,6 +12,7 @@ and the skills treat "no usable answer" as one case.
 from __future__ import annotations
 
 import logging
+import threading
 from collections import deque
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Protocol
@@ -112,6 +113,7 @@ class VlmReasoner:
         self.trail_s = trail_s
         self.rejections = RejectionCounter()
         self._robot_trail: deque[tuple[float, float, float]] = deque(maxlen=64)
+        self._trail_lock = threading.Lock()  # the group and cell questions run on two threads
         self._group_prompt = load_prompt("identify_group")
         self._cell_prompt = load_prompt("select_cell")
 
@@ -187,9 +189,11 @@ class VlmReasoner:
 
     def _remember_robot(self, scene: Scene) -> None:
         r = scene.robot
-        if not self._robot_trail or scene.t > self._robot_trail[-1][0]:
-            self._robot_trail.append((scene.t, r.x, r.y))
+        with self._trail_lock:
+            if not self._robot_trail or scene.t > self._robot_trail[-1][0]:
+                self._robot_trail.append((scene.t, r.x, r.y))
 
     def _trail(self, t: float) -> np.ndarray:
-        rows = [p for p in self._robot_trail if t - self.trail_s <= p[0] <= t]
+        with self._trail_lock:
+            rows = [p for p in self._robot_trail if t - self.trail_s <= p[0] <= t]
         return np.array(rows, dtype=float).reshape(-1, 3)

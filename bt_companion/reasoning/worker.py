@@ -39,6 +39,7 @@ from bt_companion.tree.clock import Clock
 log = logging.getLogger(__name__)
 
 A = TypeVar("A")  # GroupAnswer or CellAnswer
+_EPS = 1e-9  # clocks that add 0.1 s steps drift by ~1e-15; a release at t must happen at t
 
 
 class LatencySampler:
@@ -185,10 +186,10 @@ class QuestionChannel(Generic[A]):
             return None
         now = self._clock.now()
         computed = job.future is None or job.future.done()
-        released = job.release_t is None or now >= job.release_t
+        released = job.release_t is None or now >= job.release_t - _EPS
         if not job.abandoned:
             modelled_late = job.release_t is not None and job.release_t > job.deadline_t
-            if now >= job.deadline_t and (modelled_late or not (computed and released)):
+            if now >= job.deadline_t - _EPS and (modelled_late or not (computed and released)):
                 job.abandoned = True
                 self.stats.deadline_missed += 1
                 self.last_error = f"deadline: no answer within {self.deadline_s:.2f} s"
@@ -239,7 +240,7 @@ class QuestionChannel(Generic[A]):
         if self._latest is None:
             return None
         now = self._clock.now() if now is None else now
-        return self._latest if self._latest.age(now) <= self.max_age_s else None
+        return self._latest if self._latest.age(now) <= self.max_age_s + _EPS else None
 
     def close(self) -> None:
         """Stop accepting requests; a running thread is not waited for."""

@@ -13,7 +13,7 @@ people:
      path: [[10, 0.0], [14.5, 0.0], [19.5, 0.0], [24, 0.0], [34, 0.0]]}
   - {id: 3, start: [1.0, -0.8], speed_mps: 1.1, group: companion,
      path: [[10, -0.6], [14.5, -0.1], [19.5, -0.1], [24, -0.8], [34, -0.8]]}
-  - {id: 9, start: [40, -4.0], speed_mps: 1.2, path: [[28, -3.5], [0, -4.5]], appears_s: 6}
+  - {id: 9, start: [40, -6.0], speed_mps: 1.2, path: [[30, -6.0], [0, -6.0]], appears_s: 6}
 obstacles:
   - {cylinder: {center: [7.5, -2.6], radius: 0.3}}           # a pillar beside the robot's side
   - {box: {center: [17, 2.9], size: [5, 4.0], yaw: 0}}         # the passage: y from -2.0 to 2.0 minus

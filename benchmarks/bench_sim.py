@@ -1,0 +1,132 @@
+"""Simulator speed: real-time factors (sim seconds per wall second) and the cost of its parts.
+
+Run: ``.venv/bin/python benchmarks/bench_sim.py [--reps 3] [--sim-s 20]``. Prints medians over
+``--reps`` runs, each simulating ``--sim-s`` seconds of ``group_size_12`` (12 companions and a
+passer-by), and the ratios to the issue's goals:
+- LiDAR at 10 Hz, 20k rays a scan: goal >= 3x; 8k rays: goal >= 8x; oracle mode: goal >= 50x.
+Each is measured twice: the simulator alone (physics, people, contacts, scans, sensor frames
+read at 10 Hz) and a full episode with the ``follow_nearest`` tree (adds the tree's ticks:
+in lidar mode the perception helper's detector and tracker, which are not the simulator's).
+Also: one social-force step for 12 and 20 people, and one scan with and without ray culling.
+Timing numbers belong here, never in tests; the machine is shared, so read medians.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import time
+from dataclasses import replace
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+
+import numpy as np
+
+from bt_companion.sim.lidar import Lidar, LidarConfig
+from bt_companion.sim.runner import run_episode
+from bt_companion.sim.scenario import load_scenario, parse_scenario
+from bt_companion.sim.simulation import SimConfig, Simulation
+
+SCENARIO = "group_size_12"
+
+
+def _torch_threads() -> None:
+    try:
+        import torch
+
+        torch.set_num_threads(1)
+    except ImportError:
+        pass
+
+
+def sim_only_rtf(perception: str, points: int, sim_s: float) -> float:
+    sc = load_scenario(SCENARIO)
+    with Simulation(sc, seed=0, config=SimConfig(perception=perception, lidar=LidarConfig(points=points))) as sim:
+        t0 = time.perf_counter()
+        t = 0.0
+        while t < sim_s - 1e-9:
+            sim.sensor_frame()  # what ReadSensors does each 10 Hz tick
+            t += 0.1
+            sim.advance_to(t)
+        return sim_s / (time.perf_counter() - t0)
+
+
+def episode_rtf(perception: str, points: int, sim_s: float) -> float:
+    r = run_episode(SCENARIO, "follow_nearest", 0, perception, lidar=LidarConfig(points=points), duration_s=sim_s)
+    return float(r["real_time_factor"])
+
+
+def people_step_us(n: int, reps: int = 400) -> float:
+    rows = "\n".join(
+        f"  - {{id: {i + 1}, start: [{1.0 - (i // 3)}, {0.8 * (i % 3) - 0.8}], speed_mps: 1.1, "
+        f"path: [[30, {0.8 * (i % 3) - 0.8}]], group: {'companion' if i < n - 2 else 'other'}}}" for i in range(n))
+    sc = parse_scenario(f"""\
+format: bt_companion.scenario/1
+name: bench
+duration_s: 30
+world: {{bounds_m: {{x: [-8, 40], y: [-8, 8]}}}}
+robot: {{start: [0.0, -3.0, 0.0]}}
+people:
+{rows}
+obstacles:
+  - {{box: {{center: [15, 4], size: [3, 1]}}}}
+  - {{cylinder: {{center: [20, -4], radius: 0.3}}}}
+""", "bench.yaml")
+    with Simulation(sc, seed=0) as sim:
+        sim.advance_to(3.0)
+        pp = sim.people
+        robot = np.array([sim.robot.x, sim.robot.y])
+        samples = []
+        for _ in range(5):
+            t0 = time.perf_counter()
+            for k in range(reps):
+                pp.step(3.0 + k * 0.05, 0.05, robot)
+            samples.append((time.perf_counter() - t0) / reps * 1e6)
+        return statistics.median(samples)
+
+
+def scan_ms(points: int, cull: bool, reps: int = 15) -> tuple[float, int, int]:
+    sc = load_scenario(SCENARIO)
+    with Simulation(sc, seed=0, config=SimConfig(perception="lidar", lidar=LidarConfig(points=points))) as sim:
+        sim.advance_to(8.0)
+        pp = sim.people
+        lidar = Lidar(sim.world, replace(sim.lidar.config, cull=cull), np.random.default_rng(0))
+        times = []
+        n_pts = 0
+        for k in range(reps):
+            t0 = time.perf_counter()
+            pts = lidar.scan(sim.robot.x, sim.robot.y, 0.4, sim.robot.yaw, k, pp.pos[pp.present])
+            times.append(time.perf_counter() - t0)
+            n_pts = len(pts)
+        return statistics.median(times) * 1e3, lidar.last_cast, n_pts
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--reps", type=int, default=3)
+    ap.add_argument("--sim-s", type=float, default=20.0)
+    args = ap.parse_args(argv)
+    _torch_threads()
+    print(f"scenario {SCENARIO}: {len(load_scenario(SCENARIO).people)} people; {args.reps} runs of "
+          f"{args.sim_s:g} sim-s each; medians. os.cpu_count={os.cpu_count()}, load={os.getloadavg()[0]:.1f}")
+    print(f"people step (social force), 12 people: {people_step_us(12):7.1f} us   20 people: "
+          f"{people_step_us(20):7.1f} us")
+    for points in (20000, 8000):
+        full = scan_ms(points, cull=False)
+        cull = scan_ms(points, cull=True)
+        print(f"scan {points:>5} rays: all rays cast {full[0]:6.2f} ms; culled {cull[0]:6.2f} ms "
+              f"({cull[1]} rays cast, {cull[2]} points) -> {full[0] / cull[0]:.2f}x faster")
+    goals = (("lidar", 20000, 3.0), ("lidar", 8000, 8.0), ("oracle", 20000, 50.0))
+    print(f"{'mode':<8}{'rays':>7}{'goal':>7}{'sim only':>12}{'ratio':>8}{'episode':>12}{'ratio':>8}")
+    for perception, points, goal in goals:
+        s = statistics.median(sim_only_rtf(perception, points, args.sim_s) for _ in range(args.reps))
+        e = statistics.median(episode_rtf(perception, points, args.sim_s) for _ in range(args.reps))
+        rays = points if perception == "lidar" else "-"
+        print(f"{perception:<8}{rays:>7}{goal:>6.0f}x{s:>11.1f}x{s / goal:>8.2f}{e:>11.1f}x{e / goal:>8.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

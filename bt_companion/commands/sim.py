@@ -1,0 +1,71 @@
+"""``bt-companion sim``: run one simulated episode of a tree on a scenario and print its metrics.
+
+``bt-companion sim --scenario NAME|FILE --tree FILE --seed N [--perception lidar|oracle]
+[--json] [--record DIR]`` (issue 3, DESIGN.md "Metrics"). With ``--json`` the output is one
+JSON object with the contract's keys; without it the same values, one per line.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from bt_companion.errors import UserError
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("sim", help="run a tree on a scenario in the pybullet simulator")
+    parser.add_argument("--scenario", required=True, metavar="NAME|FILE",
+                        help="a scenario name from sim/scenarios/ (e.g. s3_member_leaves) or a YAML file")
+    parser.add_argument("--tree", required=True, metavar="FILE", help="tree YAML file, or an installed tree's name")
+    parser.add_argument("--seed", type=int, default=0, metavar="N", help="random seed (default 0)")
+    parser.add_argument("--perception", choices=("lidar", "oracle"), default="oracle",
+                        help="simulated LiDAR + detector, or noisy ground-truth tracks (default oracle)")
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--record", metavar="DIR", help="write trajectories.csv, plot.png and video.mp4 there")
+    parser.add_argument("--lidar-points", type=int, default=20000, metavar="N",
+                        help="rays per LiDAR scan (default 20000)")
+    parser.add_argument("--rate-hz", type=float, default=10.0, help="tree tick rate in sim time (default 10)")
+    parser.add_argument("--config", metavar="FILE", help="run configuration YAML (e.g. reasoner profiles)")
+    parser.set_defaults(func=run)
+
+
+def _load_config(path: str | None) -> dict[str, Any]:
+    if path is None:
+        return {}
+    p = Path(path)
+    try:
+        data = yaml.safe_load(p.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise UserError(f"cannot read config {path}: {exc.strerror}") from None
+    except yaml.YAMLError as exc:
+        raise UserError(f"{path}: not valid YAML: {exc}") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise UserError(f"{path}: a run configuration must be a mapping")
+    return data
+
+
+def run(args: argparse.Namespace) -> int:
+    from bt_companion.sim.lidar import LidarConfig
+    from bt_companion.sim.runner import run_episode
+
+    if not 1 <= args.lidar_points <= 2_000_000:
+        raise UserError(f"--lidar-points must be in 1..2000000, got {args.lidar_points}")
+    if not 0.5 <= args.rate_hz <= 100:
+        raise UserError(f"--rate-hz must be in 0.5..100, got {args.rate_hz}")
+    result = run_episode(args.scenario, args.tree, args.seed, args.perception, rate_hz=args.rate_hz,
+                         lidar=LidarConfig(points=args.lidar_points), config=_load_config(args.config),
+                         record_dir=args.record)
+    if args.json:
+        print(json.dumps(result))
+    else:
+        width = max(len(k) for k in result)
+        for key, value in result.items():
+            print(f"{key:<{width}}  {json.dumps(value)}")
+    return 0

@@ -1,0 +1,120 @@
+"""One reasoner profile at run time: its reasoner, a channel per question, the fallback, the stats.
+
+IdentifyGroup and SelectCell share one :class:`ReasonerService` per profile (through
+``Context.service``), so both questions go to the same backend object (one HTTP client, one
+loaded model) and the run reports one set of numbers per profile: how many requests, the
+mean latency, how long a fallback was in force and why answers were rejected. The sim's
+runner reads those from the blackboard's ``/reasoner_stats``.
+
+The fallback is always the geometric reasoner, run inline (milliseconds): when the profile's
+own answer is missing or stale, the skill asks it directly on the tick.
+"""
+
+from __future__ import annotations
+
+import logging
+from typing import Any
+
+from bt_companion.errors import ConfigError
+from bt_companion.reasoning.profiles import ReasonerProfile, build_reasoner, resolve_profile
+from bt_companion.reasoning.worker import QuestionChannel
+from bt_companion.tree.clock import Clock
+
+log = logging.getLogger(__name__)
+
+QUESTIONS = ("group", "cell")
+
+
+class ReasonerService:
+    """The profile's reasoner behind two QuestionChannels, plus the geometric fallback."""
+
+    def __init__(self, profile: ReasonerProfile, clock: Clock, reasoner: Any = None, fallback: Any = None) -> None:
+        self.profile = profile
+        self.clock = clock
+        try:
+            self.reasoner = reasoner if reasoner is not None else build_reasoner(profile)
+        except TypeError as exc:  # a config value of the wrong kind reached a constructor
+            raise ConfigError(f"config reasoners.{profile.name}: {exc}") from None
+        self.is_geometric = profile.backend == "geometric"
+        if fallback is not None:
+            self.fallback = fallback
+        elif self.is_geometric:
+            self.fallback = self.reasoner
+        else:
+            self.fallback = build_reasoner(ReasonerProfile(name="fallback", backend="geometric"))
+        common = {
+            "deadline_s": profile.deadline_s,
+            "max_age_s": profile.max_age_s,
+            "latency": profile.latency,
+            "inline": profile.inline,
+        }
+        self.channels: dict[str, QuestionChannel] = {
+            "group": QuestionChannel(self.reasoner.identify_group, clock, name=f"{profile.name}/group",
+                                     seed=profile.seed, **common),
+            "cell": QuestionChannel(self.reasoner.select_cell, clock, name=f"{profile.name}/cell",
+                                    seed=profile.seed + 1, **common),
+        }
+        self.sources: dict[str, str] = {}
+        self._fallback_flags: dict[str, bool] = {}
+        self._last_t: float | None = None
+        self.fallback_s = 0.0
+        if profile.resolved_from:
+            log.info("reasoner '%s' runs as %s", profile.name, profile.resolved_from)
+
+    @classmethod
+    def for_context(cls, context: Any, name: str) -> ReasonerService:
+        """The run's shared service for profile ``name`` (made on first use)."""
+        def make() -> ReasonerService:
+            return cls(resolve_profile(context.config, name), context.clock)
+
+        return context.service(f"reasoner:{name}", make)
+
+    @property
+    def fallback_is_distinct(self) -> bool:
+        """False for a plain geometric profile: its "fallback" is the same reasoner, so not a fallback."""
+        return not (self.is_geometric and self.profile.latency is None)
+
+    @property
+    def label(self) -> str:
+        """What a skill writes as its source when the profile's own answer is used."""
+        return f"{self.profile.name}:{self.profile.backend}"
+
+    def note_source(self, question: str, source: str, fallback: bool) -> None:
+        """Record which answer a question used this tick; accumulates ``fallback_s``.
+
+        Time counts as fallback time while at least one question runs on a fallback, so
+        two questions on fallback at once are not counted twice.
+        """
+        now = self.clock.now()
+        if self._last_t is not None and now > self._last_t and any(self._fallback_flags.values()):
+            self.fallback_s += now - self._last_t
+        if self._last_t is None or now > self._last_t:
+            self._last_t = now
+        if self.sources.get(question) != source:
+            log.info("%s %s answer: %s", self.profile.name, question, source)
+        self.sources[question] = source
+        self._fallback_flags[question] = fallback
+
+    def stats(self) -> dict[str, Any]:
+        """The numbers a run reports (DESIGN.md metrics: reasoner_calls, reasoner_latency_s, fallback_s)."""
+        latencies = [x for ch in self.channels.values() for x in ch.stats.latency_s]
+        rejections = getattr(self.reasoner, "rejections", None)
+        return {
+            "profile": self.profile.name,
+            "backend": self.profile.backend,
+            "calls": sum(ch.stats.started for ch in self.channels.values()),
+            "latency_s": (sum(latencies) / len(latencies)) if latencies else None,
+            "fallback_s": self.fallback_s,
+            "sources": dict(self.sources),
+            "deadline_missed": sum(ch.stats.deadline_missed for ch in self.channels.values()),
+            "superseded": sum(ch.stats.superseded for ch in self.channels.values()),
+            "rejected": rejections.counts if rejections is not None else {},
+            "last_error": {q: ch.last_error for q, ch in self.channels.items() if ch.last_error},
+        }
+
+    def close(self) -> None:
+        for ch in self.channels.values():
+            ch.close()
+        backend = getattr(getattr(self.reasoner, "backend", None), "close", None)
+        if callable(backend):
+            backend()

@@ -1,0 +1,172 @@
+"""Run one episode: a scenario, a tree and a seed in, the metrics (DESIGN.md contract) out.
+
+The runner builds ``Context(io=SimIO, clock=SimClock, config)`` and the tree runtime; the
+runtime's loop ticks the tree and calls ``clock.sleep_until`` for the next tick, which steps
+the simulation, so the tree runs in sim time exactly as it would on the robot in ROS time.
+
+What the runner reads from the tree, without the tree knowing (a post-tick hook on the
+runtime, after every tick):
+- ``/group`` (a ``bt_companion.model.Group``): the believed companion group, scored against
+  the ground truth for ``group_id_accuracy`` and ``membership_change_delay_s``. Its member IDs
+  are track IDs; in lidar mode they are mapped to ground-truth IDs by matching ``/tracks``
+  (if the tree publishes it) to the true positions (Hungarian assignment, 1 m gate); an ID
+  that matches nobody counts as a wrong member. In oracle mode track IDs are the true IDs.
+  A tree that never writes ``/group`` gets null for both metrics.
+- ``/reasoner_stats``: the last value seen; a mapping or an object with ``calls``,
+  ``latency_s`` (mean seconds; ``mean_latency_s`` is accepted too) and ``fallback_s``
+  (seconds the fallback was in force). Absent: those three metrics are null.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Mapping
+from dataclasses import replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import py_trees
+from scipy.optimize import linear_sum_assignment
+
+from bt_companion.errors import UserError
+from bt_companion.model import Group, Track
+from bt_companion.sim.lidar import LidarConfig
+from bt_companion.sim.scenario import Scenario, load_scenario
+from bt_companion.sim.sim_io import SimClock, SimIO
+from bt_companion.sim.simulation import PERCEPTION_MODES, SimConfig, Simulation
+from bt_companion.tree.context import Context
+from bt_companion.tree.loader import load_tree
+from bt_companion.tree.registry import SkillRegistry
+from bt_companion.tree.runtime import Runtime
+
+GROUP_KEY = "/group"
+TRACKS_KEY = "/tracks"
+REASONER_STATS_KEY = "/reasoner_stats"
+MATCH_GATE_M = 1.0
+
+
+def map_to_truth(ids: frozenset[int], tracks: tuple[Track, ...] | None, sim: Simulation) -> frozenset[int]:
+    """Track IDs -> ground-truth person IDs by position (see module doc); unmatched IDs -> negative."""
+    if tracks is None or sim.config.perception == "oracle":
+        return ids
+    present = [i for i in range(len(sim.ids)) if sim.people.present[i]]
+    by_id = {tr.id: tr for tr in tracks}
+    wanted = [by_id[i] for i in ids if i in by_id]
+    out = {-(i + 1) for i in ids if i not in by_id}
+    if wanted and present:
+        rot, trans = sim.robot.world_to_odom()
+        truth_xy = sim.people.pos[present] @ rot.T + trans
+        txy = np.array([tr.position for tr in wanted])
+        cost = np.linalg.norm(txy[:, None, :] - truth_xy[None, :, :], axis=2)
+        rows, cols = linear_sum_assignment(cost)
+        matched = set()
+        for r, c in zip(rows, cols, strict=True):
+            if cost[r, c] <= MATCH_GATE_M:
+                out.add(sim.ids[present[c]])
+                matched.add(r)
+        out |= {-(wanted[r].id + 1) for r in range(len(wanted)) if r not in matched}
+    else:
+        out |= {-(tr.id + 1) for tr in wanted}
+    return frozenset(out)
+
+
+def _stat(obj: Any, *names: str) -> Any:
+    for name in names:
+        value = obj.get(name) if isinstance(obj, Mapping) else getattr(obj, name, None)
+        if value is not None:
+            return value
+    return None
+
+
+def _num(value: Any, nd: int = 4) -> float | int | None:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        return None
+    return value if isinstance(value, int) else round(float(value), nd)
+
+
+def run_episode(
+    scenario: Scenario | str,
+    tree: str | Path,
+    seed: int,
+    perception: str = "oracle",
+    *,
+    rate_hz: float = 10.0,
+    lidar: LidarConfig | None = None,
+    config: dict[str, Any] | None = None,
+    record_dir: str | Path | None = None,
+    sim_config: SimConfig | None = None,
+    registry: SkillRegistry | None = None,
+    duration_s: float | None = None,
+) -> dict[str, Any]:
+    """Run one episode and return the metrics as a JSON-ready dict.
+
+    ``duration_s`` (default: the scenario's) shortens a run, for tests; ``registry`` (default:
+    the installed entry points) lets tests add their own skills.
+    """
+    if perception not in PERCEPTION_MODES:
+        raise UserError(f"--perception must be one of {', '.join(PERCEPTION_MODES)}, got '{perception}'")
+    sc = load_scenario(scenario) if isinstance(scenario, str) else scenario
+    base = sim_config or SimConfig()
+    cfg = replace(base, perception=perception, lidar=lidar or base.lidar)
+    py_trees.blackboard.Blackboard.clear()  # the blackboard is process-global: start each episode clean
+    loaded = load_tree(tree, registry=registry)
+    sim = Simulation(sc, seed, cfg)
+    recorder = None
+    try:
+        if record_dir is not None:
+            from bt_companion.sim.recorder import Recorder
+
+            recorder = Recorder(sim, Path(record_dir))
+        io = SimIO(sim)
+        context = Context(io=io, clock=SimClock(sim), config=dict(config or {}))
+        runtime = Runtime(tree=loaded, context=context, rate_hz=rate_hz)
+        seen: dict[str, Any] = {"stats": None, "group_ever": False}
+
+        def after_tick(rt: Runtime) -> None:
+            group = rt.blackboard_get(GROUP_KEY)
+            tracks = rt.blackboard_get(TRACKS_KEY)
+            believed = None
+            if isinstance(group, Group):
+                seen["group_ever"] = True
+                believed = map_to_truth(frozenset(group.members), tracks if isinstance(tracks, tuple) else None,
+                                        sim)
+            sim.metrics.add_belief(sim.t, believed, sim.companions())
+            if recorder is not None:
+                recorder.note_belief(sim.t, believed)
+            stats = rt.blackboard_get(REASONER_STATS_KEY)
+            if stats is not None:
+                seen["stats"] = stats
+
+        runtime.post_tick.append(after_tick)
+        wall0 = time.perf_counter()
+        stats = runtime.run(duration_s=sc.duration_s if duration_s is None else duration_s)
+        wall = time.perf_counter() - wall0
+        result: dict[str, Any] = sim.metrics.result(sim.event_list())
+        rs = seen["stats"]
+        result.update({  # the keys of DESIGN.md's Metrics contract, then documented extensions
+            "reasoner_calls": _num(_stat(rs, "calls", "reasoner_calls")) if rs is not None else None,
+            "reasoner_latency_s": _num(_stat(rs, "latency_s", "mean_latency_s", "reasoner_latency_s"))
+            if rs is not None else None,
+            "fallback_s": _num(_stat(rs, "fallback_s")) if rs is not None else None,
+            "tick_ms_p50": round(stats.tick_ms_p50, 4),
+            "tick_ms_p95": round(stats.tick_ms_p95, 4),
+            "real_time_factor": round(sim.t / wall, 3) if wall > 0 else None,
+            "seed": seed,
+            "scenario": sc.name,
+            "tree": loaded.name,
+            "tree_file": str(loaded.source),
+            "perception": perception,
+            "lidar_points": cfg.lidar.points if perception == "lidar" else None,
+            "duration_s": round(sim.t, 4),
+            "ticks": stats.ticks,
+            "tick_overruns": stats.overruns,
+            "commands": sim.robot.commands,
+            "robot_distance_m": round(sim.distance_m, 3),
+        })
+        if recorder is not None:
+            result["record_dir"] = str(recorder.write(result))
+        return result
+    finally:
+        sim.close()

@@ -1,0 +1,96 @@
+"""``bt-companion eval-groups``: the contract's flags, outputs and errors."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from bt_companion.cli import main
+
+DATA = Path("/work/shared/datasets/eth_ewap")
+
+
+def write_sequence(tmp_path: Path) -> tuple[Path, Path]:
+    """Persons 1 and 2 walk together; 3 walks alone the other way; 4 crosses. Step 10, 2.5 Hz."""
+    rows = []
+    for k in range(30):
+        f, t = 10 * k, 0.4 * k
+        rows.append((f, 1, 1.2 * t, 0.0, 1.2, 0.0))
+        rows.append((f, 2, 1.2 * t, 0.75, 1.2, 0.0))
+        rows.append((f, 3, 20.0 - 1.1 * t, 3.0, -1.1, 0.0))
+        if k >= 10:
+            rows.append((f, 4, 10.0, -8.0 + 1.0 * (t - 4.0), 0.0, 1.0))
+    obs = tmp_path / "obsmat.txt"
+    obs.write_text("".join(f"{f:.7e} {i:.7e} {x:.7e} 0 {y:.7e} {vx:.7e} 0 {vy:.7e}\n"
+                           for f, i, x, y, vx, vy in rows))
+    groups = tmp_path / "groups.txt"
+    groups.write_text(" 1 2\n 3\n")
+    return obs, groups
+
+
+def test_json_and_predictions(tmp_path, capsys):
+    obs, groups = write_sequence(tmp_path)
+    pred = tmp_path / "out" / "pred.csv"
+    rc = main(["eval-groups", "--obsmat", str(obs), "--groups", str(groups), "--window-s", "3.2",
+               "--stride-s", "1.6", "--predictions-out", str(pred), "--json"])
+    assert rc == 0
+    r = json.loads(capsys.readouterr().out)
+    assert set(r) >= {"gmitre", "exact", "singletons", "windows", "people", "window_s", "stride_s"}
+    assert r["gmitre"]["f1"] == pytest.approx(1.0)
+    assert r["exact"]["f1"] == pytest.approx(1.0)
+    assert r["singletons"]["f1"] < 0.9
+    with pred.open() as fh:
+        rows = list(csv.DictReader(fh))
+    assert list(rows[0]) == ["window_start_frame", "window_end_frame", "ped_id", "group"]
+    first = [r_ for r_ in rows if r_["window_start_frame"] == "0"]
+    labels = {int(r_["ped_id"]): r_["group"] for r_ in first}
+    assert labels[1] == labels[2] != labels[3]
+    assert first[0]["window_end_frame"] == "70"  # 8 annotations of step 10
+    per_window = {}
+    for r_ in rows:
+        per_window.setdefault(r_["window_start_frame"], []).append(int(r_["ped_id"]))
+    assert all(len(v) == len(set(v)) for v in per_window.values())  # one row per person per window
+
+
+def test_table_output(tmp_path, capsys):
+    obs, groups = write_sequence(tmp_path)
+    assert main(["eval-groups", "--obsmat", str(obs), "--groups", str(groups)]) == 0
+    out = capsys.readouterr().out
+    assert "G-MITRE geometric" in out and "G-MITRE singletons" in out and "exact-group" in out
+
+
+@pytest.mark.parametrize(
+    ("argv", "match"),
+    [
+        (["--window-s", "0"], "--window-s must be a positive"),
+        (["--stride-s", "nan"], "--stride-s must be a positive"),
+    ],
+)
+def test_bad_flags_exit_2(tmp_path, capsys, argv, match):
+    obs, groups = write_sequence(tmp_path)
+    assert main(["eval-groups", "--obsmat", str(obs), "--groups", str(groups), *argv]) == 2
+    assert match in capsys.readouterr().err
+
+
+def test_bad_file_exit_2_names_file_and_line(tmp_path, capsys):
+    obs, groups = write_sequence(tmp_path)
+    groups.write_text("1 2\n1 77\n")
+    assert main(["eval-groups", "--obsmat", str(obs), "--groups", str(groups)]) == 2
+    err = capsys.readouterr().err
+    assert "groups.txt:2" in err and "77" in err and "Traceback" not in err
+
+
+@pytest.mark.skipif(not (DATA / "seq_hotel" / "obsmat.txt").exists(), reason="ETH data not present")
+def test_real_hotel_beats_the_singletons_floor(capsys):
+    d = DATA / "seq_hotel"
+    assert main(["eval-groups", "--obsmat", str(d / "obsmat.txt"), "--groups", str(d / "groups.txt"),
+                 "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["windows"] > 300 and r["people"] == 390
+    assert r["singletons"]["f1"] == pytest.approx(0.80, abs=0.02)
+    assert r["gmitre"]["f1"] > r["singletons"]["f1"] + 0.1
+    assert np.isfinite(r["exact"]["f1"])

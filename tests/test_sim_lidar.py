@@ -1,0 +1,103 @@
+"""The simulated MID-360: points on people, none inside the robot, exact culling, noise, limits."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from bt_companion.sim.lidar import Lidar, LidarConfig
+from bt_companion.sim.scenario import parse_scenario
+from bt_companion.sim.simulation import SimConfig, Simulation
+from bt_companion.sim.world import ROBOT_LENGTH_M, ROBOT_WIDTH_M
+
+SCENE = """\
+format: bt_companion.scenario/1
+name: lidar
+duration_s: 10
+world: {bounds_m: {x: [-10, 20], y: [-8, 8]}}
+robot: {start: [0.0, 0.0, 0.3]}
+people:
+  - {id: 1, start: [3.0, 0.0], speed_mps: 1.0, path: [[3.0, 0.0]]}
+  - {id: 2, start: [-2.0, 4.0], speed_mps: 1.0, path: [[-2.0, 4.0]]}
+obstacles:
+  - {box: {center: [6, -4.0], size: [2, 1], yaw: 0.4}}
+  - {cylinder: {center: [-4, -3], radius: 0.3}}
+"""
+
+
+@pytest.fixture
+def sim():
+    s = Simulation(parse_scenario(SCENE, "lidar.yaml"), seed=0,
+                   config=SimConfig(perception="lidar", lidar=LidarConfig(points=20000)))
+    yield s
+    s.close()
+
+
+def _to_world(sim: Simulation, pts: np.ndarray) -> np.ndarray:
+    yaw = sim.robot.yaw
+    c, s = math.cos(yaw), math.sin(yaw)
+    return np.stack([sim.robot.x + c * pts[:, 0] - s * pts[:, 1], sim.robot.y + s * pts[:, 0] + c * pts[:, 1],
+                     0.4 + pts[:, 2]], axis=1)
+
+
+def test_scan_of_a_person_3m_away_has_points_on_the_body_and_none_inside_the_robot(sim):
+    frame = sim.sensor_frame()
+    assert frame.mode == "lidar" and frame.tracks is None
+    pts = frame.points
+    assert pts.dtype == np.float32 and pts.shape[1] == 3
+    world = _to_world(sim, pts.astype(float))
+    person = sim.world.person_bodies[1]
+    on_body = world[sim.lidar.last_bodies == person]
+    assert len(on_body) > 30
+    # those points lie on a 0.45 m wide, 1.73 m tall body standing at (3, 0)
+    assert np.all(np.abs(on_body[:, 0] - 3.0) < 0.3) and np.all(np.abs(on_body[:, 1]) < 0.3)
+    assert on_body[:, 2].min() < 0.5 and on_body[:, 2].max() > 1.3
+    # none inside the robot's footprint (in the base frame)
+    c, s = math.cos(-sim.robot.yaw), math.sin(-sim.robot.yaw)
+    rel = world[:, :2] - [sim.robot.x, sim.robot.y]
+    local = rel @ np.array([[c, -s], [s, c]]).T
+    inside = (np.abs(local[:, 0]) < 0.5 * ROBOT_LENGTH_M) & (np.abs(local[:, 1]) < 0.5 * ROBOT_WIDTH_M)
+    assert not inside.any()
+
+
+def test_culled_scan_equals_casting_every_ray(sim):
+    pp = sim.people
+    for k in range(3):
+        full = Lidar(sim.world, replace(sim.lidar.config, cull=False), np.random.default_rng(k))
+        cull = Lidar(sim.world, replace(sim.lidar.config, cull=True), np.random.default_rng(k))
+        args = (sim.robot.x, sim.robot.y, 0.4, sim.robot.yaw, k, pp.pos[pp.present])
+        a, b = full.scan(*args), cull.scan(*args)
+        # the same returns from the same bodies; ranges agree to Bullet's convex-cast tolerance (rays differ in length)
+        assert a.shape == b.shape and np.allclose(a, b, atol=1e-3)
+        assert np.array_equal(full.last_bodies, cull.last_bodies)
+        assert cull.last_cast < 0.5 * full.last_cast
+
+
+def test_ranges_fov_and_noise(sim):
+    pts = sim.sensor_frame().points.astype(float)
+    r = np.linalg.norm(pts, axis=1)
+    el = np.degrees(np.arcsin(pts[:, 2] / r))
+    assert r.min() >= 0.1 and r.max() <= 40.0
+    assert el.min() >= -7.5 and el.max() <= 52.5
+    assert len(pts) <= 20000
+    ground = sim.lidar.last_bodies == -1
+    # ground returns: the true range is 0.4 / sin(-el); the residual is the 2 cm range noise
+    true_r = 0.4 / np.sin(np.radians(-el[ground]))
+    residual = r[ground] - true_r
+    assert 0.012 < residual.std() < 0.03
+
+
+def test_point_count_and_scan_rate():
+    s = Simulation(parse_scenario(SCENE, "lidar.yaml"), seed=0,
+                   config=SimConfig(perception="lidar", lidar=LidarConfig(points=8000)))
+    try:
+        first = s.sensor_frame().points_t
+        s.advance_to(0.55)
+        frame = s.sensor_frame()
+        assert first == 0.0 and frame.points_t == pytest.approx(0.5)
+        assert s.scan_count == 6 and len(frame.points) < 8000
+    finally:
+        s.close()
