@@ -121,8 +121,8 @@ def check_identical(cfg: MPPIConfig, limits: MotionLimits, device: torch.device)
     u_before = (torch.randn((3, cfg.horizon), generator=gen) * 0.5).to(device)
     ours.U.copy_(u_before)
     ours.command(robot, goal, tracks, costmap)  # first call: v0 = measured, no shift
-    a = ours._buf["a"].permute(1, 2, 0).contiguous()  # (K, T, 3) as pytorch_mppi holds them
-    our_cost = ours._buf["cost"].double().cpu() + ours._cost_offset(goal)  # constants left out of the sums
+    a = ours._last[0].permute(1, 2, 0).contiguous()  # (K, T, 3) as pytorch_mppi holds them
+    our_cost = ours._last[1].double().cpu() + ours._cost_offset(goal)  # constants left out of the sums
     mppi, state = make_pytorch_mppi(cfg, limits, robot, goal, tracks, costmap, device)
     mppi.U = u_before.T.contiguous()
     mppi.state = state
@@ -155,6 +155,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--calls", type=int, default=5, help="timed calls per controller per round")
     ap.add_argument("--no-compiled", action="store_true", help="skip pytorch_mppi's torch.compile variant")
     ap.add_argument("--no-peer", action="store_true", help="time only this controller")
+    ap.add_argument("--ours-compiled", action="store_true",
+                    help="also time this controller with config.compile=True (opt-in torch.compile)")
     args = ap.parse_args(argv)
     torch.set_num_threads(args.threads)
     try:
@@ -188,6 +190,14 @@ def main(argv: list[str] | None = None) -> int:
             ours.command(replace(robot, t=robot.t + 0.1 * i), goal, tracks, costmap)
 
         runners: dict[str, Callable[[int], None]] = {"bt_companion": run_ours}
+        if args.ours_compiled:
+            ours_c = MPPICBF(replace(cfg, compile=True), limits)
+            print(f"K={k}: bt_companion compile (warm_up) took {ours_c.warm_up():.1f} s")
+
+            def run_ours_c(i: int, c=ours_c, robot=robot, goal=goal, tracks=tracks, costmap=costmap) -> None:
+                c.command(replace(robot, t=robot.t + 0.1 * i), goal, tracks, costmap)
+
+            runners["bt_companion compiled"] = run_ours_c
         if peer:
             eager, state = make_pytorch_mppi(cfg, limits, robot, goal, tracks, costmap, device)
 
@@ -227,7 +237,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"K={k:6d} {name:24s} median {med[name]:8.3f} ms  p90 {np.percentile(ts, 90):8.3f} ms  "
                   f"round medians {min(rm):.3f}..{statistics.median(rm):.3f}..{max(rm):.3f} ms")
         for name in runners:
-            if name == "bt_companion":
+            if not name.startswith("pytorch_mppi"):
                 continue
             # paired: each round's ratio compares calls made seconds apart, under the same load
             paired = statistics.median(
@@ -236,8 +246,11 @@ def main(argv: list[str] | None = None) -> int:
             summary.append(f"K={k}: pytorch_mppi {name.split()[-1]} / bt_companion = "
                            f"{med[name] / med['bt_companion']:.2f}x (medians), {paired:.2f}x (paired rounds), "
                            f"{best[name] / best['bt_companion']:.2f}x (best rounds)")
-        summary.insert(0, f"K={k}: bt_companion median {med['bt_companion']:.3f} ms, "
-                          f"best round {best['bt_companion']:.3f} ms")
+        for name in [n for n in runners if n.startswith("bt_companion")][::-1]:
+            summary.insert(0, f"K={k}: {name} median {med[name]:.3f} ms, best round {best[name]:.3f} ms")
+        if "bt_companion compiled" in runners:
+            summary.append(f"K={k}: bt_companion eager / bt_companion compiled = "
+                           f"{med['bt_companion'] / med['bt_companion compiled']:.2f}x (medians)")
     for line in summary:
         print(line)
     return 0

@@ -41,24 +41,28 @@ def _torch_threads() -> None:
         pass
 
 
-def sim_only_rtf(perception: str, points: int, sim_s: float) -> float:
+def sim_only_rtf(perception: str, points: int, sim_s: float) -> tuple[float, float]:
+    """(wall-clock RTF, CPU-time RTF) of the simulator alone; CPU time ignores other processes."""
     sc = load_scenario(SCENARIO)
     with Simulation(sc, seed=0, config=SimConfig(perception=perception, lidar=LidarConfig(points=points))) as sim:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         t = 0.0
         while t < sim_s - 1e-9:
             sim.sensor_frame()  # what ReadSensors does each 10 Hz tick
             t += 0.1
             sim.advance_to(t)
-        return sim_s / (time.perf_counter() - t0)
+        return sim_s / (time.perf_counter() - t0), sim_s / (time.process_time() - c0)
 
 
-def episode_rtf(perception: str, points: int, sim_s: float) -> float:
+def episode_rtf(perception: str, points: int, sim_s: float) -> tuple[float, float]:
+    """(wall-clock RTF as the episode reports it, CPU-time RTF of the whole call)."""
+    c0 = time.process_time()
     r = run_episode(SCENARIO, "follow_nearest", 0, perception, lidar=LidarConfig(points=points), duration_s=sim_s)
-    return float(r["real_time_factor"])
+    return float(r["real_time_factor"]), sim_s / (time.process_time() - c0)
 
 
 def people_step_us(n: int, reps: int = 400) -> float:
+    """CPU microseconds of one social-force step of n people (median of 5 x reps steps)."""
     rows = "\n".join(
         f"  - {{id: {i + 1}, start: [{1.0 - (i // 3)}, {0.8 * (i % 3) - 0.8}], speed_mps: 1.1, "
         f"path: [[30, {0.8 * (i % 3) - 0.8}]], group: {'companion' if i < n - 2 else 'other'}}}" for i in range(n))
@@ -80,14 +84,15 @@ obstacles:
         robot = np.array([sim.robot.x, sim.robot.y])
         samples = []
         for _ in range(5):
-            t0 = time.perf_counter()
+            t0 = time.process_time()
             for k in range(reps):
                 pp.step(3.0 + k * 0.05, 0.05, robot)
-            samples.append((time.perf_counter() - t0) / reps * 1e6)
+            samples.append((time.process_time() - t0) / reps * 1e6)
         return statistics.median(samples)
 
 
 def scan_ms(points: int, cull: bool, reps: int = 15) -> tuple[float, int, int]:
+    """Median wall ms of one scan of group_size_12 at t = 8 s, rays cast, points returned."""
     sc = load_scenario(SCENARIO)
     with Simulation(sc, seed=0, config=SimConfig(perception="lidar", lidar=LidarConfig(points=points))) as sim:
         sim.advance_to(8.0)
@@ -112,19 +117,25 @@ def main(argv: list[str] | None = None) -> int:
     print(f"scenario {SCENARIO}: {len(load_scenario(SCENARIO).people)} people; {args.reps} runs of "
           f"{args.sim_s:g} sim-s each; medians. os.cpu_count={os.cpu_count()}, load={os.getloadavg()[0]:.1f}")
     print(f"people step (social force), 12 people: {people_step_us(12):7.1f} us   20 people: "
-          f"{people_step_us(20):7.1f} us")
+          f"{people_step_us(20):7.1f} us (CPU time, median)")
     for points in (20000, 8000):
         full = scan_ms(points, cull=False)
         cull = scan_ms(points, cull=True)
         print(f"scan {points:>5} rays: all rays cast {full[0]:6.2f} ms; culled {cull[0]:6.2f} ms "
               f"({cull[1]} rays cast, {cull[2]} points) -> {full[0] / cull[0]:.2f}x faster")
     goals = (("lidar", 20000, 3.0), ("lidar", 8000, 8.0), ("oracle", 20000, 50.0))
-    print(f"{'mode':<8}{'rays':>7}{'goal':>7}{'sim only':>12}{'ratio':>8}{'episode':>12}{'ratio':>8}")
+    print("real-time factors, wall clock (and per CPU second of this process, which other load does not "
+          "change); ratio = wall RTF / goal")
+    print(f"{'mode':<8}{'rays':>7}{'goal':>7}{'sim only':>11}{'(cpu)':>9}{'ratio':>7}"
+          f"{'episode':>10}{'(cpu)':>9}{'ratio':>7}")
     for perception, points, goal in goals:
-        s = statistics.median(sim_only_rtf(perception, points, args.sim_s) for _ in range(args.reps))
-        e = statistics.median(episode_rtf(perception, points, args.sim_s) for _ in range(args.reps))
+        sims = [sim_only_rtf(perception, points, args.sim_s) for _ in range(args.reps)]
+        eps = [episode_rtf(perception, points, args.sim_s) for _ in range(args.reps)]
+        s, sc = statistics.median(w for w, _ in sims), statistics.median(c for _, c in sims)
+        e, ec = statistics.median(w for w, _ in eps), statistics.median(c for _, c in eps)
         rays = points if perception == "lidar" else "-"
-        print(f"{perception:<8}{rays:>7}{goal:>6.0f}x{s:>11.1f}x{s / goal:>8.2f}{e:>11.1f}x{e / goal:>8.2f}")
+        print(f"{perception:<8}{rays:>7}{goal:>6.0f}x{s:>10.1f}x{sc:>8.1f}x{s / goal:>7.2f}"
+              f"{e:>9.1f}x{ec:>8.1f}x{e / goal:>7.2f}")
     return 0
 
 

@@ -42,7 +42,7 @@ def compare(samples: int, ticks: int, cost_rtol: float, cmd_atol: float) -> tupl
         r = replace(robot, t=0.1 * i, x=robot.x + 0.08 * i)
         a = cpu.command(r, goal, tracks, costmap)
         b = gpu.command(r, goal, tracks, costmap)
-        ca, cb = cpu._buf["cost"].double(), gpu._buf["cost"].double().cpu()
+        ca, cb = cpu._last[1].double(), gpu._last[1].double().cpu()
         worst_cost = max(worst_cost, float(torch.max(torch.abs(ca - cb) / torch.clamp(ca.abs(), min=1.0))))
         worst_u = max(worst_u, float(torch.max(torch.abs(cpu.U - gpu.U.cpu()))))
         va = np.array([a.command.vx, a.command.vy, a.command.wz])

@@ -8,17 +8,19 @@ an (K, 3) float32 cloud in the sensor frame (x forward, z up), K <= N (rays that
 nothing are dropped, as a real driver drops them).
 
 Speed, and why the scan is still honest. pybullet's ``rayTestBatch`` costs about a
-microsecond a ray, most of it building one Python tuple per ray. Two exact shortcuts cut
-the number of rays it must cast, without changing a single point:
+microsecond a ray, most of it building one Python tuple per ray. Three exact shortcuts cut
+the number of rays it must cast (to about 2-5 % of a scan with 12 people around), without
+changing a point:
 1. The ground is the plane z = 0, so a ray that hits nothing else ends on it at a range
    known in closed form; rays are cast only up to the ground and the ground point is computed.
-2. A ray that provably cannot hit any body is not cast: the walls are the bounds
-   rectangle (the exact horizontal distance to it along each ray, and the height the ray has
-   there, say whether it hits a wall or passes over); every other body (people, obstacles)
-   lies inside a vertical bounding cylinder, and a ray can only hit it if its azimuth is
-   within the cylinder's angular width, it reaches the cylinder's nearest distance, and it
-   is still below the cylinder's top there. Rays are kept sorted by azimuth, so the rays
-   within each body's width are found by binary search.
+2. The walls are the inner faces of the bounds rectangle, so where a ray meets a wall (or
+   passes over it) is exact arithmetic too; wall returns are computed, and rays are cast
+   only up to the wall.
+3. A ray that provably cannot hit any other body is not cast: every other body (people,
+   obstacles) lies inside a vertical bounding cylinder, and a ray can only hit it if its
+   azimuth is within the cylinder's angular width, it reaches the cylinder's nearest
+   distance, and it is still below the cylinder's top there. Rays are kept sorted by
+   azimuth, so the rays within each body's width are found by binary search.
 Everything else is cast by Bullet against the real shapes. ``cull=False`` casts every ray
 to the ground or to full range; tests check both give the same cloud.
 
@@ -51,7 +53,7 @@ class LidarConfig:
     range_min_m: float = 0.1
     range_max_m: float = 40.0
     range_noise_m: float = 0.02
-    threads: int = 2
+    threads: int = 1  # culling leaves a few hundred rays a scan: a second thread costs more than it saves
     cull: bool = True
 
 
@@ -71,7 +73,8 @@ class Lidar:
         el = lo + (hi - lo) * (k + 0.5) / n
         order = np.argsort(az, kind="stable")
         self._az = az[order]
-        self._el0 = el[order]
+        self._caz, self._saz = np.cos(self._az), np.sin(self._az)
+        self._cel, self._sel = np.cos(el[order]), np.sin(el[order])
         self._el_step = (hi - lo) / n
         self.last_bodies = np.zeros(0, dtype=int)  # body hit by each returned point (-1: ground)
         self.last_cast = 0  # rays Bullet cast for the last scan
@@ -81,30 +84,36 @@ class Lidar:
         cfg = self.config
         n = cfg.points
         off = (scan_index * (1.0 - _GOLDEN) % 1.0) * 2 * math.pi
-        el = self._el0 + ((scan_index * 0.7548776662466927) % 1.0 - 0.5) * self._el_step
-        az_s = self._az + off  # sensor-frame azimuth (still sorted modulo the wrap)
-        az_w = az_s + yaw
-        ce, se = np.cos(el), np.sin(el)
-        ca, sa = np.cos(az_w), np.sin(az_w)
-        noise = self.rng.normal(0.0, cfg.range_noise_m, size=n)
+        d_el = ((scan_index * 0.7548776662466927) % 1.0 - 0.5) * self._el_step
+        # rotate the base pattern by angle addition (a trig call on 20k rays costs ~0.1 ms here)
+        cd, sd = math.cos(d_el), math.sin(d_el)
+        ce = self._cel * cd - self._sel * sd
+        se = self._sel * cd + self._cel * sd
+        co, so = math.cos(off), math.sin(off)
+        ca_s = self._caz * co - self._saz * so  # sensor-frame azimuth
+        sa_s = self._saz * co + self._caz * so
+        cy, sy = math.cos(yaw), math.sin(yaw)
+        ca = ca_s * cy - sa_s * sy  # world-frame azimuth
+        sa = sa_s * cy + ca_s * sy
 
         # horizontal reach of each ray: full range, or where it meets the ground
         reach = cfg.range_max_m * ce
         down = se < 0
         ground_h = np.full(n, np.inf)
-        ground_h[down] = z / np.tan(-el[down])
+        ground_h[down] = z * ce[down] / -se[down]
         hits_ground = down & (ground_h <= reach)
         reach = np.where(hits_ground, ground_h * (1.0 - 1e-5), reach)
 
+        slant = np.where(hits_ground, z / np.where(down, -se, 1.0), np.inf)
+        body = np.full(n, -1, dtype=int)
         if cfg.cull:
-            cast, reach = self._candidates(x, y, z, az_w, el, reach, people_xy, off + yaw)
+            cast, reach, wall_body = self._candidates(x, y, z, ca, sa, se / ce, reach, people_xy, off + yaw)
+            # a ray that meets a wall below its top ends there (unless Bullet finds a body before it)
+            on_wall = wall_body >= 0
+            slant[on_wall] = reach[on_wall] / ce[on_wall]
+            body[on_wall] = wall_body[on_wall]
         else:
             cast = np.ones(n, dtype=bool)
-
-        # a ray clipped at a wall before the ground ends on the wall, not on the ground
-        ground_ok = hits_ground & (reach >= ground_h * (1.0 - 2e-5))
-        slant = np.where(ground_ok, z / np.maximum(-se, 1e-12), np.inf)
-        body = np.full(n, -1, dtype=int)
         idx = np.nonzero(cast)[0]
         self.last_cast = len(idx)
         if len(idx):
@@ -122,32 +131,40 @@ class Lidar:
                 hit = uid >= 0
                 slant[sel[hit]] = frac[hit] * length[s:s + _BATCH][hit]
                 body[sel[hit]] = uid[hit]
-        r = slant + noise
-        keep = np.isfinite(slant) & (r >= cfg.range_min_m) & (r <= cfg.range_max_m)
-        r, el_k, az_k = r[keep], el[keep], az_s[keep]
-        self.last_bodies = body[keep]
+        ret = np.nonzero(np.isfinite(slant))[0]
+        r = slant[ret] + self.rng.normal(0.0, cfg.range_noise_m, size=len(ret))
+        ok = (r >= cfg.range_min_m) & (r <= cfg.range_max_m)
+        ret, r = ret[ok], r[ok]
+        self.last_bodies = body[ret]
         pts = np.empty((len(r), 3), dtype=np.float32)
-        ce_k = np.cos(el_k)
-        pts[:, 0] = r * ce_k * np.cos(az_k)
-        pts[:, 1] = r * ce_k * np.sin(az_k)
-        pts[:, 2] = r * np.sin(el_k)
+        rc = r * ce[ret]
+        pts[:, 0] = rc * ca_s[ret]
+        pts[:, 1] = rc * sa_s[ret]
+        pts[:, 2] = r * se[ret]
         return pts
 
-    def _candidates(self, x: float, y: float, z: float, az_w: np.ndarray, el: np.ndarray, reach: np.ndarray,
-                    people_xy: np.ndarray, az_shift: float) -> tuple[np.ndarray, np.ndarray]:
-        """Which rays could hit a body, and each ray's reach clipped at the walls (see module doc)."""
+    def _candidates(self, x: float, y: float, z: float, ca: np.ndarray, sa: np.ndarray, tan_el: np.ndarray,
+                    reach: np.ndarray, people_xy: np.ndarray,
+                    az_shift: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Rays that could hit a body; reach clipped at the walls; the wall body each ray ends on (or -1).
+
+        The walls are the inner faces of the bounds rectangle, from the ground to ``wall_height_m``:
+        where a ray meets them is exact arithmetic, so wall returns are computed, not cast.
+        """
         geo = self.world.geometry
         x0, x1, y0, y1 = geo.bounds
-        tan_el = np.tan(el)
-        ca, sa = np.cos(az_w), np.sin(az_w)
         with np.errstate(divide="ignore", invalid="ignore"):
             tx = np.where(ca > 0, (x1 - x) / ca, np.where(ca < 0, (x0 - x) / ca, np.inf))
             ty = np.where(sa > 0, (y1 - y) / sa, np.where(sa < 0, (y0 - y) / sa, np.inf))
         t_wall = np.maximum(np.minimum(tx, ty), 0.0)
         at_wall = t_wall < reach
         z_wall = z + t_wall * tan_el
-        cast = at_wall & (z_wall <= geo.wall_height_m) & (z_wall >= 0.0)
-        reach = np.where(at_wall, np.where(cast, t_wall + 0.1, t_wall), reach)
+        hits_wall = at_wall & (z_wall <= geo.wall_height_m) & (z_wall >= 0.0)
+        walls = self.world.static_bodies[:4]  # World's order: y0, y1, x0, x1 sides
+        side = np.where(tx < ty, np.where(ca > 0, walls[3], walls[2]), np.where(sa > 0, walls[1], walls[0]))
+        wall_body = np.where(hits_wall, side, -1)
+        reach = np.where(at_wall, t_wall * (1.0 - 1e-7), reach)  # nothing lies beyond the walls
+        cast = np.zeros(len(ca), dtype=bool)
 
         circles = [geo.obstacle_circles]
         tops = [geo.obstacle_tops]
@@ -181,4 +198,4 @@ class Lidar:
                 sel = np.concatenate(parts) if len(parts) > 1 else parts[0]
             ok = (reach[sel] >= r_min) & (z + r_min * tan_el[sel] <= h)
             cast[sel[ok]] = True
-        return cast, reach
+        return cast, reach, wall_body

@@ -15,6 +15,9 @@ runtime, after every tick):
 - ``/reasoner_stats``: the last value seen; a mapping or an object with ``calls``,
   ``latency_s`` (mean seconds; ``mean_latency_s`` is accepted too) and ``fallback_s``
   (seconds the fallback was in force). Absent: those three metrics are null.
+
+py_trees' blackboard is process-global, so an episode starts by clearing it: run episodes
+one after another in a process (or in separate processes), never two at once.
 """
 
 from __future__ import annotations

@@ -133,13 +133,14 @@ class SelectCell(Skill):
         why = "no answer yet"
         if fresh is not None:
             _, asked_group, asked_space, _ = fresh.request
+            slot = _live_slot(fresh.answer.cell, asked_space, space)
             if asked_group.members != group.members:
                 why = "answer is about another group"
-            elif (asked_space.n_rows, asked_space.n_cols) != (space.n_rows, space.n_cols):
+            elif slot is None:
                 why = "grid changed shape"
             else:
                 try:
-                    cell = check_cell(fresh.answer.cell.row, fresh.answer.cell.col, space)
+                    cell = check_cell(slot[0], slot[1], space)
                 except AnswerRejected as exc:
                     why = f"answer now {exc.reason}"
                 else:
@@ -177,6 +178,22 @@ class SelectCell(Skill):
         if self._service is not None:
             self._service.close()
             self._service = None
+
+
+def _live_slot(answered: Cell, asked: InteractionSpace, live: InteractionSpace) -> tuple[int, int] | None:
+    """The answered cell in the live grid: the same (row, col), or, if the grid changed shape,
+    the live cell at the same place relative to the group.
+
+    The grid's shape follows the group's extent, so it gains or loses a row when a member's
+    tracked position jitters across a cell boundary. The (row, col) of a grid of another
+    shape names another place; the cell's position in the group's frame (relative to the
+    group centre, along its heading) is what the model chose, so that is carried over.
+    None if that place is outside the live grid.
+    """
+    if (asked.n_rows, asked.n_cols) == (live.n_rows, live.n_cols):
+        return answered.row, answered.col
+    local = asked.to_local(np.array([answered.x, answered.y]))
+    return live.index_of(live.to_odom(local))
 
 
 def _walk_yaw(scene: Scene, group: Group) -> float | None:

@@ -84,6 +84,8 @@ class TrackWithMPPICBF(Skill):
                                      description="SUCCESS within this distance when slow (0: keep RUNNING)"),
         "device": Param(str, default="", description="torch device: cpu, cuda, auto; '' = config control.device"),
         "seed": Param(int, default=0, description="noise seed; the same seed gives the same commands"),
+        "compile": Param(bool, default=False,
+                         description="torch.compile the batch at setup (tens of seconds) for faster ticks"),
     }
 
     def on_setup(self, context: Context) -> None:
@@ -97,7 +99,7 @@ class TrackWithMPPICBF(Skill):
                 samples=p.samples, horizon=p.horizon, dt=p.dt, temperature=p.temperature,
                 w_x=p.w_x, w_y=p.w_y, w_yaw=p.w_yaw, w_o=p.w_o, tau=p.tau, w_cbf=p.w_cbf,
                 cbf_gamma=p.cbf_gamma, person_radius=p.person_radius, tracking_frame=p.tracking_frame,
-                seed=p.seed, device=device,
+                seed=p.seed, device=device, compile=p.compile,
             )
             limits = MotionLimits(vx_max=p.vx_max, vx_min=p.vx_min, vy_max=p.vy_max, wz_max=p.wz_max,
                                   ax_max=p.a_max, ay_max=p.a_max, aw_max=p.aw_max)
@@ -108,6 +110,9 @@ class TrackWithMPPICBF(Skill):
         except ValueError as exc:
             raise RuntimeError(f"{self.name}: {exc}") from None
         self._controller = MPPICBF(config, limits)
+        if p.compile:
+            seconds = self._controller.warm_up()  # compile now, not on the first tick
+            self.logger.info(f"{self.name}: compiled the MPPI batch in {seconds:.1f} s")
         self._costmap: LocalCostmap | None = None
         self._costmap_key: tuple | None = None
         self.last_result: ControlResult | None = None
@@ -182,12 +187,13 @@ class TrackWithMPPICBF(Skill):
         cm, key = self._costmap, self._costmap_key
         quarter = self._costmap_config.size_m / 4
         if (
-            cm is not None and key is not None and key[0] is obstacles
+            cm is not None and key is not None
             and abs(robot.x - key[1]) < quarter and abs(robot.y - key[2]) < quarter
+            and (key[0] is obstacles or (key[0].shape == pts.shape and np.array_equal(key[0], pts)))
         ):
             return cm
         self._costmap = LocalCostmap.from_points(pts, (robot.x, robot.y), self._costmap_config)
-        self._costmap_key = (obstacles, robot.x, robot.y)
+        self._costmap_key = (pts.copy(), robot.x, robot.y)
         return self._costmap
 
     def _stop(self, reason: str, shield_active: bool = False) -> Status:

@@ -14,6 +14,7 @@ from hypothesis import strategies as st
 from bt_companion.control.cbf import predict_people
 from bt_companion.control.closed_loop import Walker, run_loop
 from bt_companion.control.costmap import LocalCostmap
+from bt_companion.control.fused import batch_costs
 from bt_companion.control.motion import rollout_one
 from bt_companion.control.mppi import MPPICBF, MPPIConfig, resolve_device
 from bt_companion.model import Goal, RobotState, Track
@@ -163,3 +164,35 @@ def test_the_nominal_check_scores_like_the_batch():
     batch = float(ctl._buf["safety"][0])
     assert batch > 0  # the case exercises the safety terms
     assert ours == pytest.approx(batch, rel=1e-3)
+
+
+def test_the_fused_batch_equals_the_buffered_one():
+    # the opt-in torch.compile path runs fused.batch_costs; here it runs uncompiled, same maths
+    wall = np.array([[x, -0.9] for x in np.arange(-1.0, 4.0, 0.05)])
+    cm = LocalCostmap.from_points(wall, (0.0, 0.0))
+    tracks = (Track(id=1, t=0.0, x=1.6, y=0.3, vx=-0.8, vy=0.0),)
+    eager, fused = MPPICBF(CFG), MPPICBF(CFG)
+    fused._fused = batch_costs
+    for i in range(4):
+        robot = RobotState(t=0.1 * i, x=0.1 * i, y=0.0, yaw=0.2, vx=0.9)
+        for goal, people, costmap in ((Goal(3.0, 0.5, 0.3), tracks, cm), (Goal(2.0, -0.5), (), None)):
+            ra, rb = eager.command(robot, goal, people, costmap), fused.command(robot, goal, people, costmap)
+            (_, ca, sa), (_, cb, sb) = eager._last, fused._last
+            torch.testing.assert_close(cb, ca, rtol=1e-4, atol=1e-2)
+            torch.testing.assert_close(sb, sa, rtol=1e-4, atol=1e-2)
+            np.testing.assert_allclose([rb.command.vx, rb.command.vy, rb.command.wz],
+                                       [ra.command.vx, ra.command.vy, ra.command.wz], atol=1e-4)
+            fused.U.copy_(eager.U)
+
+
+def test_ticks_faster_than_dt_still_move_the_plan_on():
+    ctl = MPPICBF(CFG)
+    robot = RobotState(t=0.0, x=0.0, y=0.0, yaw=0.0)
+    ctl.command(robot, Goal(3.0, 0.0, 0.0))
+    shifts = 0
+    for i in range(1, 9):  # 20 Hz ticks for 0.4 s: the plan must move on by 4 steps
+        before = ctl.U.clone()
+        ctl._initial_velocity(replace(robot, t=0.05 * i))
+        ctl._t_prev = 0.05 * i
+        shifts += int(not torch.equal(before, ctl.U))
+    assert shifts == 4

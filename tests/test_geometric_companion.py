@@ -99,6 +99,26 @@ def test_newcomer_joins_once_walking_with_the_group_not_when_passing_by():
     assert ans.group.members == frozenset({1, 2, 3})
 
 
+def test_someone_tangled_with_one_member_does_not_join():
+    # Member 2 and a stranger step round each other: both slow and veer, close together for
+    # seconds, but the stranger does not move like the group.
+    g = Group(frozenset({1, 2, 3}), T - 1.0)
+    tangled = walking_track(9, 11.4, 1.3, 0.3, -0.3)
+    ans = GeometricReasoner().identify_group(walking_group(tangled), g)
+    assert 9 not in ans.group.members
+
+
+def test_late_starter_is_not_dropped():
+    # Member 3 stood still until 3 s ago, then walked at the group's pace: it lags 1.5 m
+    # behind its old place, and its window velocity differs from the others'.
+    def late(s):
+        return (9.1 + 1.1 * (max(s, T - 3.0) - T), 0.4)
+
+    scene = Scene(t=T, robot=robot(), tracks=(*walking_group().tracks[:2], path_track(3, late)))
+    ans = GeometricReasoner().identify_group(scene, Group(frozenset({1, 2, 3}), T - 1.0))
+    assert ans.group.members == frozenset({1, 2, 3})
+
+
 def test_split_keeps_the_larger_part_and_previous_members_out_of_sight_are_dropped():
     g = Group(frozenset({1, 2, 3, 5, 6}), T - 1.0)
     far = (walking_track(5, 11.0, 9.0, 0.0, 1.2), walking_track(6, 11.0, 9.8, 0.0, 1.2))

@@ -29,10 +29,24 @@ def test_pair_stats_hand_computed():
     assert st.dvel[0, 1] == pytest.approx(0.0, abs=1e-9)
     assert st.speed[0, 1] == pytest.approx(1.0)
     assert st.overlap_s[0, 1] == pytest.approx(4.0)
-    # cost = lon/2.0 + lat/3.0 + dv/0.6 with the defaults
+    # cost = lon / longitudinal_scale + lat / lateral_scale + dv / velocity_scale
     cost = pair_cost(st, P)
     assert cost[0, 1] == pytest.approx(0.8 / P.lateral_scale_m)
     assert cost[0, 0] == 0.0
+
+
+def test_velocities_over_a_baseline_resist_10hz_noise():
+    # 3 cm position noise at 10 Hz: neighbouring differences would give ~0.4 m/s of noise.
+    rng = np.random.default_rng(0)
+    ts = np.arange(6.0, 10.0 + 1e-9, 0.1)
+    tracks = []
+    for i, y in ((1, 0.0), (2, 0.7)):
+        xy = np.column_stack([1.1 * ts, np.full_like(ts, y)]) + rng.normal(0, 0.03, (len(ts), 2))
+        tracks.append(Track(id=i, t=10.0, x=xy[-1, 0], y=xy[-1, 1], vx=1.1, vy=0.0,
+                            history=np.column_stack([ts, xy])))
+    st = pair_stats(scene_of(*tracks), P)
+    assert st.dvel[0, 1] < 0.15
+    assert st.speed[0, 1] == pytest.approx(1.1, abs=0.1)
 
 
 def test_one_behind_the_other_is_longitudinal():

@@ -130,3 +130,47 @@ def test_pipeline_keeps_id_through_a_0_8_s_occlusion_in_point_clouds():
         t += DT
     assert len(tracks) == 2
     assert max(tracks, key=lambda tk: tk.x).id == far_id
+
+
+def test_member_hidden_for_seconds_behind_a_nearer_person_keeps_its_id():
+    """A and B walk away from the sensor; B falls in behind A, is hidden for 5 s, steps out again."""
+    tr = PeopleTracker()
+    sensor = np.zeros(2)
+
+    def b_offset(t):  # B's sideways offset: beside A, then behind it (0), then out again
+        if t < 1.0:
+            return 1.0
+        if t < 2.0:
+            return 1.0 - (t - 1.0)
+        return 0.0 if t < 7.0 else 0.4
+
+    t, tracks, hidden = 0.0, (), ()
+    b_id = None
+    while t < 7.6:
+        a = [2.0 + t, 0.0]
+        b = [3.5 + t, b_offset(t)]
+        visible = [a] if 2.0 <= t < 7.0 else [a, b]
+        tracks = tr.step(t, np.array(visible), sensor)
+        if b_id is None and t > 0.5:
+            b_id = max(tracks, key=lambda tk: tk.x).id
+        if 6.0 < t < 7.0:
+            hidden = tracks
+        t = round(t + DT, 6)
+    (b_hidden,) = [tk for tk in hidden if tk.id == b_id]  # reported while hidden ...
+    assert b_hidden.confidence < 1.0  # ... as a belief, not a sighting
+    assert b_hidden.x == pytest.approx(3.5 + 6.9, abs=0.4)  # walked on with A
+    assert b_id in {tk.id for tk in tracks}  # and found again under its own ID
+    assert len(tracks) == 2
+
+
+def test_missed_track_in_plain_view_is_not_kept_as_hidden():
+    tr = PeopleTracker(TrackerConfig(death_timeout_s=1.0))
+    sensor = np.zeros(2)
+    t = 0.0
+    for _ in range(10):
+        tr.step(t, np.array([[2.0, 0.0], [2.0, 3.0]]), sensor)
+        t += DT
+    for _ in range(15):  # the second person vanishes; nobody stands between it and the sensor
+        tracks = tr.step(t, np.array([[2.0, 0.0]]), sensor)
+        t += DT
+    assert len(tracks) == 1

@@ -120,3 +120,14 @@ def test_fresh_data_judges_the_stamp(write_yaml, registry):
     assert node.update() == Status.SUCCESS
     clock.advance(0.31)
     assert node.update() == Status.FAILURE and "stale" in node.feedback_message
+
+
+def test_tick_times_do_not_drift(write_yaml, registry):
+    path = write_yaml("t.yaml", HEADER + "trees:\n  Main:\n    root: {type: Produce, out: {value: '{v}'}}\n")
+    clock = ManualClock()
+    seen: list[float] = []
+    runtime = Runtime(tree=load_tree(path, registry=registry), context=Context(io=None, clock=clock), rate_hz=10)
+    runtime.post_tick.append(lambda rt: seen.append(clock.now()))
+    runtime.run(duration_s=5.0)
+    assert len(seen) == 50
+    assert seen[30] == 3.0  # exactly, not 2.9999999999999996

@@ -1,12 +1,12 @@
 """``bt-companion eval-cells``: score a reasoner's cell choices on generated scenes.
 
     bt-companion eval-cells [--reasoner PROFILE] [--config FILE] [--scenes 30] [--seed 0]
-                            [--csv FILE] [--json] [--failures N]
+                            [--every-s 0.5] [--csv FILE] [--json] [--failures N]
 
 Runs ``--scenes`` generated scenes (5-12 people; members leaving, newcomers joining,
-passers-by, obstacles; see :mod:`bt_companion.reasoning.cells_eval`), asks the reasoner for a
-cell every 0.5 s of each scene, and judges every answer with the paper's three criteria
-(valid region, no interference, smooth and socially appropriate). Prints success % (per
+passers-by, obstacles; see :mod:`bt_companion.reasoning.cells_eval`), asks the reasoner
+for a cell every 0.5 s (``--every-s``) of each scene, and judges every answer with the
+paper's three criteria (valid region, no interference, smooth and socially appropriate). Prints success % (per
 answer and per scene), each criterion's pass rate and the latency per answer (wall
 time; median, p95 and the median for 12-person scenes). The reasoner is any profile of the
 run config (``--config``'s ``reasoners:``), or ``offline`` (the geometric reasoner) by default.
@@ -22,6 +22,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import math
 from pathlib import Path
 from typing import Any
 
@@ -42,6 +43,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--config", metavar="FILE", help="run configuration YAML with 'reasoners:'")
     parser.add_argument("--scenes", type=int, default=MIN_SCENES, help=f"number of scenes (>= {MIN_SCENES})")
     parser.add_argument("--seed", type=int, default=0, help="scene generator seed (default 0)")
+    parser.add_argument("--every-s", type=float, default=0.5, metavar="S",
+                        help="ask every S seconds of each scene (default 0.5; e.g. 2 for a network VLM)")
     parser.add_argument("--csv", metavar="FILE", help="write one row per answer")
     parser.add_argument("--failures", type=int, default=10, metavar="N", help="list up to N failed answers")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -74,12 +77,15 @@ def _reasoner(profile_name: str, config: dict[str, Any]) -> tuple[Any, str]:
 def run(args: argparse.Namespace) -> int:
     if args.scenes < MIN_SCENES:
         raise UserError(f"--scenes must be at least {MIN_SCENES} (the paper's benchmark size), got {args.scenes}")
+    if not (math.isfinite(args.every_s) and 0.1 <= args.every_s <= 9.0):
+        raise UserError(f"--every-s must be between 0.1 and 9 seconds, got {args.every_s}")
     if args.failures < 0:
         raise UserError(f"--failures must not be negative, got {args.failures}")
     reasoner, backend = _reasoner(args.reasoner, _load_config(args.config))
     records: list[AnswerRecord] = []
     for k in range(args.scenes):
-        records.extend(run_scene(generate_scene(k, seed=args.seed), reasoner.select_cell, seed=args.seed))
+        records.extend(run_scene(generate_scene(k, seed=args.seed), reasoner.select_cell, seed=args.seed,
+                                 query_period_s=args.every_s))
     report = summarise(getattr(reasoner, "name", backend), records, max_failures=args.failures)
     if args.csv:
         _write_csv(Path(args.csv), records)

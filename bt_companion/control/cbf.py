@@ -129,6 +129,10 @@ def shield(
     nominal = np.clip(nominal, lo, hi)
     x0, y0, yaw0 = pose0
     p0 = np.array([x0, y0])
+    if costmap is not None and bool(costmap.blocked(p0[None, :], tau)[0]):
+        # already inside the inflated band: every next cell may be blocked, and jerking to a
+        # box corner would not help; leave the way out to MPPI's obstacle cost
+        costmap = None
     people0 = np.asarray(people0, dtype=float).reshape(-1, 2)
     people1 = np.asarray(people1, dtype=float).reshape(-1, 2)
     if len(people0) == 0 and costmap is None:

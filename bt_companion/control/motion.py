@@ -54,21 +54,30 @@ class MotionLimits:
                 raise ValueError(f"MotionLimits.{name} must be a positive finite number, got {value!r}")
         if not (math.isfinite(self.vx_min) and self.vx_min <= 0.0):
             raise ValueError(f"MotionLimits.vx_min must be <= 0 and finite, got {self.vx_min!r}")
+        # the bound vectors are read every tick: build them once (read-only, shared)
+        for name, values in (
+            ("_v_min", (self.vx_min, -self.vy_max, -self.wz_max)),
+            ("_v_max", (self.vx_max, self.vy_max, self.wz_max)),
+            ("_a_max", (self.ax_max, self.ay_max, self.aw_max)),
+        ):
+            arr = np.array(values, dtype=float)
+            arr.flags.writeable = False
+            object.__setattr__(self, name, arr)
 
     @property
     def v_min(self) -> np.ndarray:
-        return np.array([self.vx_min, -self.vy_max, -self.wz_max])
+        return self._v_min
 
     @property
     def v_max(self) -> np.ndarray:
-        return np.array([self.vx_max, self.vy_max, self.wz_max])
+        return self._v_max
 
     @property
     def a_max(self) -> np.ndarray:
-        return np.array([self.ax_max, self.ay_max, self.aw_max])
+        return self._a_max
 
     def clamp_velocity(self, v: np.ndarray) -> np.ndarray:
-        return np.clip(v, self.v_min, self.v_max)
+        return np.minimum(np.maximum(v, self._v_min), self._v_max)
 
     def admissible_box(self, v0: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """Bounds of the next command reachable from ``v0`` in one step of ``dt``.
@@ -161,7 +170,8 @@ def rollout_one(
     The controller checks and publishes its nominal plan with this: for a single sequence
     thirty-element numpy ops cost a microsecond each, a torch dispatch several.
     """
-    v = np.clip(v0[:, None] + dt * np.cumsum(accel, axis=1), limits.v_min[:, None], limits.v_max[:, None])
+    v = np.minimum(np.maximum(v0[:, None] + dt * np.cumsum(accel, axis=1), limits.v_min[:, None]),
+                   limits.v_max[:, None])
     yaw = pose0[2] + dt * np.cumsum(v[2])
     start = yaw - dt * v[2]
     c, s = np.cos(start), np.sin(start)

@@ -13,11 +13,16 @@ the CBF shield on the first command. Costs per sample, summed over the T steps:
 * CBF ``w_cbf max(0, (1 - gamma) h_i(x_t) - h_i(x_{t+1}))`` per person and step, people
   predicted at constant velocity over the horizon (not frozen);
 * smoothness ``w_acc a^2`` (the action rate of the velocity command) plus MPPI's own
-  ``lambda U^T Sigma^-1 eps`` control term, exactly as pytorch_mppi computes it.
+  ``lambda U^T Sigma^-1 eps`` control term as pytorch_mppi computes it (summed without the
+  per-call constant it contains; ``_cost_offset`` has it, and the benchmark checks that the
+  two implementations agree on identical samples).
 
 Speed: float32 throughout, every (K, T) buffer allocated once, noise drawn ahead into a
 pool (each call takes a window at a seeded random offset, so the same seed gives the same
-commands on any device), ``torch.inference_mode``. Two samples are not random: sample 0
+commands on any device), ``torch.inference_mode``. Each pooled sequence has its own noise
+scale, log-uniform in [noise_scale_min, 1] x sigma: wide samples find detours, narrow ones
+let the robot settle on the goal instead of stopping short (with one scale the final error
+was 0.15 m, with the mixture 0.02 m). Two samples are not random: sample 0
 is the nominal itself and sample 1 the hardest brake, so the update can always fall back
 to one of them. When the weighted average scores worse on safety (obstacles + CBF) than
 the best sample -- averaging a left and a right detour gives a path through the middle --
@@ -27,13 +32,14 @@ the best sample's sequence replaces it.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 import torch
 
 from bt_companion.control.cbf import ShieldResult, predict_people, shield
 from bt_companion.control.costmap import LocalCostmap
+from bt_companion.control.fused import FAR_AWAY_M, PEOPLE_BUCKET, batch_costs, pack_scalars
 from bt_companion.control.motion import (
     MotionLimits,
     brake_accelerations,
@@ -68,6 +74,7 @@ class MPPIConfig:
     noise_pool: int = 4
     seed: int = 0
     device: str = "cpu"  # "cpu", "cuda", "cuda:N" or "auto"
+    compile: bool = False  # torch.compile the batch (fused.py): faster calls, tens of seconds to start
 
     def __post_init__(self) -> None:
         if self.samples < 2:
@@ -120,7 +127,6 @@ class ControlResult:
     min_cost: float
     used_best_sample: bool  # the weighted average was unsafe; the best sample was taken
     people: int  # how many people the CBF considered
-    extra: dict = field(default_factory=dict)
 
 
 class MPPICBF:
@@ -136,6 +142,7 @@ class MPPICBF:
         self._k, self._t = k, t
         col = lambda v: torch.tensor(v, dtype=f32, device=dev).view(3, 1, 1)  # noqa: E731
         self._a_max = col(self.limits.a_max)
+        self._v_lo_t, self._v_hi_t = col(self.limits.v_min), col(self.limits.v_max)
         self._v_min = tuple(float(v) for v in self.limits.v_min)
         self._v_max = tuple(float(v) for v in self.limits.v_max)
         self._a_hi = tuple(float(v) for v in self.limits.a_max)
@@ -159,11 +166,15 @@ class MPPICBF:
         self._grid_key: tuple | None = None
         self._grid: torch.Tensor | None = None
         self._grid_src: np.ndarray | None = None
+        self._fused = torch.compile(batch_costs, dynamic=False) if cfg.compile else None
+        self._zero_grid = torch.zeros(((100 + 2) * (100 + 2),), dtype=f32, device=dev)
+        self._last: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None
         # the nominal acceleration sequence, channel first like the samples: (3, T)
         self.U = torch.zeros((3, t), dtype=f32, device=dev)
         self._ctrl_const = torch.zeros((), dtype=f32, device=dev)
         self._v_prev: np.ndarray | None = None
         self._t_prev: float | None = None
+        self._t_plan: float | None = None  # the time U[:, 0] starts at
 
     # -- buffers -------------------------------------------------------------------
     def _alloc(self, k: int) -> dict[str, torch.Tensor]:
@@ -193,6 +204,7 @@ class MPPICBF:
         self.U.zero_()
         self._v_prev = None
         self._t_prev = None
+        self._t_plan = None
 
     @property
     def previous_command(self) -> np.ndarray | None:
@@ -224,18 +236,23 @@ class MPPICBF:
 
         b = self._buf
         off = int(self._rng.integers(0, self._pool_n + 1))
-        noise = self._pool[:, off: off + k]
-        a = b["a"]
-        u = self.U.unsqueeze(1)
-        torch.add(noise, u, out=a)
-        clamp_channels(a, self._a_lo, self._a_hi)
-        a[:, 0].copy_(self.U)
-        a[:, 1].copy_(torch.from_numpy(brake_accelerations(v0, lim, dt, t).T).to(a))
-        rollout(a, v0_t, pose0, dt, self._v_min, self._v_max, out=b)
-        self._costs(b, a, ctx)
+        brake = torch.from_numpy(brake_accelerations(v0, lim, dt, t).T).to(self.U)
+        if self._fused is not None:
+            a, cost, safety = self._fused(*self._fused_inputs(off, brake, v0_t, pose0, ctx))
+            self._ctrl_const = (self.U * self.U * self._ctrl_scale).sum()
+        else:
+            a = b["a"]
+            torch.add(self._pool[:, off: off + k], self.U.unsqueeze(1), out=a)
+            clamp_channels(a, self._a_lo, self._a_hi)
+            a[:, 0].copy_(self.U)
+            a[:, 1].copy_(brake)
+            rollout(a, v0_t, pose0, dt, self._v_min, self._v_max, out=b)
+            self._costs(b, a, ctx)
+            cost, safety = b["cost"], b["safety"]
+        self._last = (a, cost, safety)  # the batch, for diagnostics and the CPU/CUDA check
 
         offset = self._cost_offset(goal)  # before U moves on
-        cost, w = b["cost"], b["w"]
+        w = b["w"]
         best = int(torch.argmin(cost))
         beta = float(cost[best])
         torch.mul(cost, -1.0 / cfg.temperature, out=w)
@@ -246,7 +263,7 @@ class MPPICBF:
         # when it scores worse on safety than the best sample, take the best sample instead
         u_np = self.U.double().cpu().numpy()
         poses = rollout_one(u_np, v0, pose0, dt, lim)
-        used_best = self._safety_one(poses, pose0, pred, costmap) > float(b["safety"][best]) + 1e-3
+        used_best = self._safety_one(poses, pose0, pred, costmap) > float(safety[best]) + 1e-3
         if used_best:
             self.U.copy_(a[:, best])
             u_np = self.U.double().cpu().numpy()
@@ -285,16 +302,20 @@ class MPPICBF:
         """
         dt = self.config.dt
         measured = self.limits.clamp_velocity(np.array([robot.vx, robot.vy, robot.wz], dtype=float))
-        if self._t_prev is None or self._v_prev is None:
+        if self._t_prev is None or self._v_prev is None or self._t_plan is None:
+            self._t_plan = float(robot.t)
             return measured
         elapsed = robot.t - self._t_prev
         if elapsed < 0.0 or elapsed > 3.0 * dt:
             self.U.zero_()
+            self._t_plan = float(robot.t)
             return measured
-        steps = min(int(round(elapsed / dt)), self._t)
+        # shift by whole steps of plan time, so ticks faster than dt still move the plan on
+        steps = min(int((robot.t - self._t_plan) / dt + 0.5), self._t)
         if steps > 0:
             self.U[:, :-steps] = self.U[:, steps:].clone()
             self.U[:, -steps:] = 0.0
+            self._t_plan += steps * dt
         return self._v_prev.copy()
 
     def _near(self, tracks: tuple[Track, ...], robot: RobotState) -> tuple[Track, ...]:
@@ -407,6 +428,60 @@ class MPPICBF:
             viol = d.view(k, -1).sum(dim=1).mul_(-1.0).add_(c * p * self._t)
             safety.add_(viol.clamp_(min=0.0), alpha=cfg.w_cbf)
         cost.add_(safety)
+
+    def _fused_inputs(
+        self, off: int, brake: torch.Tensor, v0_t: torch.Tensor, pose0: tuple[float, float, float], ctx: dict
+    ) -> tuple:
+        """Arguments of ``fused.batch_costs`` for this call: tensors only, people padded."""
+        cfg, dev, k = self.config, self.device, self._k
+        f32 = torch.float32
+        special = torch.stack([self.U, brake], dim=1)
+        if ctx["people"] is not None:
+            px, py, h0 = ctx["people"]
+            h0p = h0 + cfg.person_radius**2
+        else:
+            px = py = torch.zeros((0, self._t), dtype=f32, device=dev)
+            h0p = torch.zeros((0,), dtype=f32, device=dev)
+        pad = (-px.shape[0]) % PEOPLE_BUCKET or (PEOPLE_BUCKET if px.shape[0] == 0 else 0)
+        if pad:
+            # dummies far from the robot (not from the odom origin, where it may be)
+            far = torch.full((pad, self._t), FAR_AWAY_M, dtype=f32, device=dev)
+            px, py = torch.cat([px, far + pose0[0]]), torch.cat([py, far + pose0[1]])
+            h0p = torch.cat([h0p, torch.full((pad,), 2 * FAR_AWAY_M**2, dtype=f32, device=dev)])
+        qa, qb, qc = ctx["quad"]
+        yaw_d = float(ctx["yaw_d"]) if ctx["yaw_d"] is not None else 0.0
+        w_yaw = cfg.w_yaw if ctx["yaw_d"] is not None else 0.0
+        if ctx["grid"] is not None:
+            grid, ox, oy, res, _nx, ny = ctx["grid"]
+            self._zero_grid = torch.zeros_like(grid) if self._zero_grid.shape != grid.shape else self._zero_grid
+            w_o = cfg.w_o
+        else:
+            grid, ox, oy, res, ny, w_o = self._zero_grid, 0.0, 0.0, 1.0, 100, 0.0
+        inv = 1.0 / res
+        scal = pack_scalars([pose0[0], pose0[1], pose0[2], *ctx["goal"], qa, qb, qc, yaw_d, w_yaw,
+                             inv, 1.0 - ox * inv, 1.0 - oy * inv, float(ny + 2), w_o, cfg.w_cbf], dev)
+        return (
+            self._pool[:, off + 2: off + k], special, self.U, -self._a_max, self._a_max,
+            v0_t, self._v_lo_t, self._v_hi_t, scal, self._w_acc, self._ctrl_scale,
+            px, py, h0p, grid, cfg.dt, cfg.cbf_gamma, cfg.person_radius,
+        )
+
+    def warm_up(self) -> float:
+        """Compile (when ``config.compile``) for the common shapes now; returns the seconds it took.
+
+        Runs a throw-away command with and without people and obstacles, then resets, so
+        the first real tick does not stall on compilation.
+        """
+        import time
+
+        t0 = time.perf_counter()
+        robot = RobotState(t=0.0, x=0.0, y=0.0, yaw=0.0)
+        people = (Track(id=0, t=0.0, x=2.0, y=0.0),)
+        walls = LocalCostmap.from_points(np.array([[3.0, 1.0]]), (0.0, 0.0))
+        for tracks, cm in (((), None), (people, walls)):
+            self.command(robot, Goal(1.0, 0.0, 0.0), tracks, cm)
+            self.reset()
+        return time.perf_counter() - t0
 
     def _cost_offset(self, goal: Goal) -> float:
         """What the per-sample sums of the last batch leave out: constants shared by all samples.

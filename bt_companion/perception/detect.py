@@ -121,8 +121,23 @@ def grid_cells(xy: np.ndarray, cell_m: float) -> np.ndarray:
     if xy.shape[0] == 0:
         return np.zeros((0, 2))
     idx = np.floor(xy / cell_m).astype(np.int64)
-    uniq = np.unique(idx, axis=0)
-    return (uniq + 0.5) * cell_m
+    lo = idx.min(axis=0)
+    idx -= lo
+    span = int(idx[:, 1].max()) + 1
+    keys = np.unique(idx[:, 0] * span + idx[:, 1])  # 1-D keys: far cheaper than unique(axis=0)
+    cells = np.stack([keys // span, keys % span], axis=1) + lo
+    return (cells + 0.5) * cell_m
+
+
+def _dilate3(mask: np.ndarray) -> np.ndarray:
+    """3x3 binary dilation by shifted ORs (separable; cheaper than ndimage's generic one)."""
+    rows = mask.copy()
+    rows[1:] |= mask[:-1]
+    rows[:-1] |= mask[1:]
+    out = rows.copy()
+    out[:, 1:] |= rows[:, :-1]
+    out[:, :-1] |= rows[:, 1:]
+    return out
 
 
 def _pca2(xy: np.ndarray) -> tuple[np.ndarray, float, float, np.ndarray]:
@@ -184,6 +199,7 @@ class ClassicalDetector:
 
     def __init__(self, config: DetectorConfig | None = None) -> None:
         self.config = config or DetectorConfig()
+        self._origin = np.zeros(2, dtype=np.int64)  # odom cell of grid index (0, 0), per scan
 
     # -- public --------------------------------------------------------------------
     def detect(self, points: np.ndarray, sensor: Pose2D, sensor_z_m: float = 0.4) -> DetectionResult:
@@ -192,28 +208,23 @@ class ClassicalDetector:
         pts = self.preprocess(points, sensor)
         if pts.shape[0] == 0:
             return DetectionResult(detections=(), obstacles=np.zeros((0, 2)))
-        labels, n_comp = self._components(pts)
+        labels, n_comp, cells, occupied = self._components(pts)
         order = np.argsort(labels, kind="stable")
-        pts = pts[order]
+        pts, cells = pts[order], cells[order]
         bounds = np.searchsorted(labels[order], np.arange(n_comp + 2))
         detections: list[Detection] = []
-        obstacle_parts: list[np.ndarray] = [pts[: bounds[1], :2]]  # label 0: tall cells
         sxy = np.array([sensor.x, sensor.y])
         tall_xy = pts[pts[:, 2] > cfg.wall_support_z_m, :2]
         tall = _TallPoints(tall_xy) if tall_xy.shape[0] else None
-        for comp in self._candidate_components(pts, bounds, n_comp, sxy, sensor_z_m, obstacle_parts):
-            members = pts[bounds[comp]:bounds[comp + 1]]
-            found = self._people_in_component(members, sxy, sensor_z_m, tall)
-            if found is None:
-                obstacle_parts.append(members[:, :2])
-                continue
-            people, rest = found
-            detections.extend(people)
-            if rest.shape[0]:
-                obstacle_parts.append(rest[:, :2])
-        obstacles = (
-            grid_cells(np.concatenate(obstacle_parts), cfg.cell_m) if obstacle_parts else np.zeros((0, 2))
-        )
+        for comp in self._candidate_components(pts, bounds, n_comp, sxy, sensor_z_m):
+            start = bounds[comp]
+            people, used = self._people_in_component(pts[start:bounds[comp + 1]], sxy, sensor_z_m, tall)
+            if people:
+                detections.extend(people)
+                person_cells = cells[start + used]
+                occupied[person_cells[:, 0], person_cells[:, 1]] = False
+        # The obstacle layer: every occupied cell that no accepted person stands in.
+        obstacles = (np.argwhere(occupied) + self._origin + 0.5) * cfg.cell_m
         return DetectionResult(detections=self._suppress_twins(detections), obstacles=obstacles)
 
     def _suppress_twins(self, detections: list[Detection]) -> tuple[Detection, ...]:
@@ -230,8 +241,8 @@ class ClassicalDetector:
         return tuple(keep)
 
     def _candidate_components(self, pts: np.ndarray, bounds: np.ndarray, n_comp: int, sensor_xy: np.ndarray,
-                              sensor_z_m: float, obstacle_parts: list[np.ndarray]) -> list[int]:
-        """Labels of components that may hold a person; the others go to ``obstacle_parts``.
+                              sensor_z_m: float) -> list[int]:
+        """Labels of components that may hold a person; the others stay obstacles.
 
         The gates on count, top and bottom are necessary for every piece a component
         could be split into (a piece is never taller, lower or nearer than its
@@ -254,9 +265,6 @@ class ClassicalDetector:
             & (top >= np.minimum(cfg.person_min_top_m, visible_top - cfg.top_margin_m))
             & (bottom <= cfg.person_max_bottom_m)
         )
-        rejected = np.flatnonzero(~ok) + 1
-        if rejected.size:
-            obstacle_parts.append(np.concatenate([pts[bounds[c]:bounds[c + 1], :2] for c in rejected]))
         return (np.flatnonzero(ok) + 1).tolist()
 
     def preprocess(self, points: np.ndarray, sensor: Pose2D) -> np.ndarray:
@@ -266,22 +274,27 @@ class ClassicalDetector:
         thousands of points that say no more about where they stand than a few hundred.
         """
         cfg = self.config
-        pts = finite_rows(points).astype(np.float64, copy=False)
-        if pts.shape[0] == 0:
-            return pts
+        raw = np.asarray(points)
+        if raw.ndim != 2 or raw.shape[1] < 3:
+            raise ValueError(f"point cloud must be an (N, 3) array, got shape {raw.shape}")
+        if raw.shape[0] == 0:
+            return np.zeros((0, 3))
         if cfg.ground == "plane":
+            pts = finite_rows(raw).astype(np.float64)
             coef = fit_ground_plane(pts)
             if coef is not None:
-                pts = pts.copy()
                 pts[:, 2] -= pts[:, 0] * coef[0] + pts[:, 1] * coef[1] + coef[2]
-        dx = pts[:, 0] - sensor.x
-        dy = pts[:, 1] - sensor.y
-        r2 = dx * dx + dy * dy
-        keep = (
-            (r2 >= cfg.min_range_m**2) & (r2 <= cfg.max_range_m**2)
-            & (pts[:, 2] > cfg.ground_z_m) & (pts[:, 2] < cfg.max_z_m)
-        )
-        pts = pts[keep]
+        else:
+            pts = raw[:, :3]
+        with np.errstate(invalid="ignore"):  # NaN compares False: the masks drop NaN/inf rows
+            dx = pts[:, 0] - np.float32(sensor.x)
+            dy = pts[:, 1] - np.float32(sensor.y)
+            r2 = dx * dx + dy * dy
+            keep = (
+                (r2 >= cfg.min_range_m**2) & (r2 <= cfg.max_range_m**2)
+                & (pts[:, 2] > cfg.ground_z_m) & (pts[:, 2] < cfg.max_z_m)
+            )
+        pts = pts[keep].astype(np.float64)
         if cfg.voxel_m > 0 and pts.shape[0]:
             v = np.floor(pts / cfg.voxel_m).astype(np.int64)
             v -= v.min(axis=0)
@@ -290,12 +303,15 @@ class ClassicalDetector:
             ks = key[o]
             first = np.ones(ks.shape[0], dtype=bool)
             first[1:] = ks[1:] != ks[:-1]
-            pts = pts[np.sort(o[first])]
+            pts = pts[o[first]]
         return pts
 
     # -- clustering ----------------------------------------------------------------
-    def _components(self, pts: np.ndarray) -> tuple[np.ndarray, int]:
+    def _components(self, pts: np.ndarray) -> tuple[np.ndarray, int, np.ndarray, np.ndarray]:
         """Label every point with its 8-connected grid component (1..n); 0 for tall cells.
+
+        Returns the labels, their number, each point's cell (N, 2) and the occupancy grid
+        (cell ``(i, j)`` is at ``(self._origin + (i, j)) * cell_m`` in odom).
 
         A cell holding a return above ``person_max_top_m`` belongs to something taller
         than a person (a wall, a pillar); it and its 8 neighbours go straight to the
@@ -304,46 +320,47 @@ class ClassicalDetector:
         """
         cfg = self.config
         idx = np.floor(pts[:, :2] / cfg.cell_m).astype(np.int64)
-        idx -= idx.min(axis=0)
+        self._origin = idx.min(axis=0)
+        idx -= self._origin
         shape = tuple(int(v) + 1 for v in idx.max(axis=0))
-        grid = np.zeros(shape, dtype=bool)
-        grid[idx[:, 0], idx[:, 1]] = True
+        occupied = np.zeros(shape, dtype=bool)
+        occupied[idx[:, 0], idx[:, 1]] = True
+        grid = occupied.copy()
         tall_pts = pts[:, 2] > cfg.person_max_top_m
         if tall_pts.any():
             tall = np.zeros(shape, dtype=bool)
             tall[idx[tall_pts, 0], idx[tall_pts, 1]] = True
-            grid &= ~ndimage.binary_dilation(tall, structure=np.ones((3, 3), dtype=bool))
+            grid &= ~_dilate3(tall)
         lab, n = ndimage.label(grid, structure=np.ones((3, 3), dtype=bool))
-        return lab[idx[:, 0], idx[:, 1]], int(n)
+        return lab[idx[:, 0], idx[:, 1]], int(n), idx, occupied
 
     def _people_in_component(
         self, pts: np.ndarray, sensor_xy: np.ndarray, sensor_z_m: float, tall: _TallPoints | None
-    ) -> tuple[list[Detection], np.ndarray] | None:
-        """People in one component and its leftover points; None when it is all obstacle."""
+    ) -> tuple[list[Detection], np.ndarray]:
+        """People in one component, and the indices (into ``pts``) of their points."""
         cfg = self.config
+        none = ([], np.zeros(0, dtype=np.int64))
         if pts.shape[0] < cfg.min_points:
-            return None
+            return none
         xy = pts[:, :2]
         extent, axis = _major_extent(xy)
         if extent <= cfg.person_split_width_m:
             pieces = [np.arange(pts.shape[0])]
         else:
             if self._is_wall(xy):
-                return None
+                return none
             pieces = self._split(xy, extent, axis)
         people: list[Detection] = []
-        rest: list[np.ndarray] = []
+        used: list[np.ndarray] = []
         for piece in pieces:
             sub = pts[piece]
             det = self._gate_and_centre(sub, sensor_xy, sensor_z_m)
             if det is not None and tall is not None and tall.continues_line(sub[:, :2], sensor_xy):
                 det = None
-            if det is None:
-                rest.append(sub)
-            else:
+            if det is not None:
                 people.append(det)
-        leftover = np.concatenate(rest) if rest else np.zeros((0, 3))
-        return people, leftover
+                used.append(piece)
+        return people, (np.concatenate(used) if used else none[1])
 
     def _is_wall(self, xy: np.ndarray) -> bool:
         """A long, straight component: a wall or a box side, never a row of bodies (which curve)."""
@@ -401,33 +418,35 @@ class ClassicalDetector:
 
     # -- gating and centre ---------------------------------------------------------
     def _gate_and_centre(self, pts: np.ndarray, sensor_xy: np.ndarray, sensor_z_m: float) -> Detection | None:
-        """A Detection when ``pts`` are person-shaped, else None."""
+        """A Detection when ``pts`` are person-shaped, else None (cheapest tests first)."""
         cfg = self.config
         n = pts.shape[0]
         if n < cfg.min_points:
-            return None
-        xy = pts[:, :2]
-        width, _ = _major_extent(xy)
-        if width > cfg.person_max_width_m or width < cfg.person_min_width_m:
             return None
         z = pts[:, 2]
         top, bottom = float(z.max()), float(z.min())
         if top > cfg.person_max_top_m or bottom > cfg.person_max_bottom_m:
             return None
+        xy = pts[:, :2]
         rel = xy - sensor_xy
-        near = float(np.sqrt((rel * rel).sum(axis=1).min()))
+        near = math.sqrt(float(np.einsum("ij,ij->i", rel, rel).min()))
         visible_top = sensor_z_m + near * math.tan(math.radians(cfg.fov_up_deg))
         if top < min(cfg.person_min_top_m, visible_top - cfg.top_margin_m):
             return None
         if top - bottom < min(cfg.person_min_span_m, visible_top - cfg.ground_z_m - cfg.top_margin_m):
             return None
-        if _pca2(xy)[2] < cfg.person_min_thickness_m:
+        mean, _, minor, axis = _pca2(xy)
+        if minor < cfg.person_min_thickness_m:
             return None
-        cx, cy = self.centre(xy, sensor_xy)
+        along = (xy - mean) @ axis
+        width = float(along.max() - along.min())
+        if width > cfg.person_max_width_m or width < cfg.person_min_width_m:
+            return None
+        cx, cy = self.centre(xy, sensor_xy, mean)
         score = min(1.0, n / (4.0 * cfg.min_points))
         return Detection(x=cx, y=cy, n_points=n, height_m=top, width_m=width, score=score)
 
-    def centre(self, xy: np.ndarray, sensor_xy: np.ndarray) -> tuple[float, float]:
+    def centre(self, xy: np.ndarray, sensor_xy: np.ndarray, mean: np.ndarray | None = None) -> tuple[float, float]:
         """Body centre from its visible side: the centroid pushed back along the ray.
 
         A body is close to an ellipse (``body_half_width_m`` across the shoulders,
@@ -439,7 +458,7 @@ class ClassicalDetector:
         shallow; flank in view: deep), clipped to the body's semi-axes.
         """
         cfg = self.config
-        mean = xy.mean(axis=0)
+        mean = xy.mean(axis=0) if mean is None else mean
         ray = mean - sensor_xy
         dist = float(np.hypot(*ray))
         if dist < 1e-6:

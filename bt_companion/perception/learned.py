@@ -49,7 +49,7 @@ class PillarConfig:
     max_points: int = 24
     max_pillars: int = 8000
     pfn_channels: int = 32
-    backbone_channels: int = 64
+    backbone_channels: int = 32
     score_threshold: float = 0.5
     max_detections: int = 64
 

@@ -343,7 +343,6 @@ class _Memory:
     """What the smoothness rule needs from the previous answer of the same scene."""
 
     rel: np.ndarray | None = None  # group-relative offset of the previous answer
-    t: float = -math.inf
 
 
 def check(
@@ -360,7 +359,7 @@ def check(
     reasons: list[str] = []
     cell = answer.cell
     if cell is None or not answer.ok:
-        memory.rel = None
+        # The robot keeps walking to its last cell, so the next answer is judged against it.
         return Verdict(False, False, False, [f"no cell: {answer.error or 'empty answer'}"])
     xy = np.array([cell.x, cell.y])
     rows = [p for p, pid in enumerate(gs.ids) if pid in members and gs.present[p, i]]
@@ -422,7 +421,6 @@ def check(
                 social = False
                 reasons.append(f"jumped {jump:.2f} m relative to the group without need")
     memory.rel = rel
-    memory.t = t
     return Verdict(valid, no_interference, social, reasons)
 
 
@@ -453,12 +451,20 @@ def run_scene(
     space_params: SpaceParams | None = None,
     seed: int = 0,
     robot_speed_mps: float = 1.6,
+    query_period_s: float = 0.5,
 ) -> list[AnswerRecord]:
-    """Ask for a cell at every query time of the scene and judge each answer.
+    """Ask for a cell every ``query_period_s`` (from t = 3 s) and judge each answer.
 
-    Latency is the wall time of the ``select`` call (perf_counter), the same clock for
-    every backend.
+    A slower period suits a network VLM (fewer calls); the robot keeps moving towards the
+    last answer in between, as it would while waiting. Latency is the wall time of the
+    ``select`` call (perf_counter), the same clock for every backend.
     """
+    if query_period_s < DT:
+        raise ValueError(f"query period must be at least {DT} s")
+    step = max(1, int(round(query_period_s / 0.5)))
+    query_times = gs.query_times[::step] if abs(query_period_s / 0.5 - step) < 1e-9 else tuple(
+        float(t) for t in np.arange(gs.query_times[0], gs.times[-1] + 1e-9, query_period_s)
+    )
     cr = criteria or Criteria()
     rng = np.random.default_rng([seed, gs.index, 7])
     robot_xy = np.array(gs.robot_start[:2])
@@ -469,7 +475,7 @@ def run_scene(
     previous: Cell | None = None
     target_rel: np.ndarray | None = None
     records = []
-    for t in gs.query_times:
+    for t in query_times:
         i = int(round(t / DT))
         members = gs.members_at(t)
         # Move the robot up to t: towards the last chosen cell, carried along with the group.

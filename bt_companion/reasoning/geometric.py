@@ -12,9 +12,12 @@ With a previous group, membership is kept with hysteresis:
   another member (so a member who starts walking a moment after the others, or stops to
   tie a shoe, is not dropped). If the group splits, the part that stays is the larger
   one, ties going to the one nearer the robot;
-- a newcomer joins only once it has walked with a member for ``join_overlap_s`` of the
-  window with a pair cost below ``join_cost``: someone passing by is close for a moment and
-  with a different velocity, so their window-averaged cost stays high.
+- a newcomer joins only once it has walked with a member for ``join_overlap_s`` of the last
+  ``membership_window_s`` with a pair cost below ``join_cost``, and now moves at the
+  group's mean velocity (within ``join_velocity_mps``): someone passing by is close for a
+  moment and with a different velocity, so their window-averaged cost stays high; someone
+  overtaking keeps a velocity difference; and someone tangled up with one member while
+  stepping round them (both slow down and veer) does not move like the group.
 
 Cell (``select_cell``): every safe cell of the interaction space gets a cost, and the
 cheapest wins (see :class:`CellParams` for the terms). Hard rules first: never an unsafe
@@ -61,13 +64,14 @@ class CompanionParams:
     noticed within a second or two instead of being averaged away by the time before.
     """
 
-    membership_window_s: float = 4.0
+    membership_window_s: float = 2.5
     leave_window_s: float = 1.5
     seed_radius_m: float = 3.0
     seed_velocity_mps: float = 0.6
     robot_moving_mps: float = 0.2
     join_cost: float = 1.0
     join_overlap_s: float = 2.0
+    join_velocity_mps: float = 0.4
     leave_cost: float = 1.6
     leave_distance_m: float = 2.0
     standing_distance_m: float = 2.0
@@ -181,10 +185,13 @@ class GeometricReasoner:
         kept = self._staying_part(scene, live_prev, recent_cost, index, c.leave_cost)
         left = live_prev - kept
         joined: set[int] = set()
+        group_v = np.mean([scene.tracks[index[j]].velocity for j in kept], axis=0)
         for i in ids:
             if i in kept:
                 continue
             k = index[i]
+            if float(np.linalg.norm(scene.tracks[k].velocity - group_v)) >= c.join_velocity_mps:
+                continue  # not (or not yet) moving with the group as a whole
             for j in kept:
                 m = index[j]
                 if cost[k, m] < c.join_cost and stats.overlap_s[k, m] + 1e-9 >= c.join_overlap_s:

@@ -58,27 +58,33 @@ class PartitionParams:
     standing_distance_m: float = 0.0
     min_overlap_s: float = 0.0
     sample_period_s: float = 0.2
+    velocity_baseline_s: float = 0.8
 
 
-def _velocity_history(tr: Track) -> np.ndarray:
-    """(K, 2) velocities at the history's time stamps: finite differences, or the track's own."""
+def _velocity_history(tr: Track, baseline_s: float = 0.8) -> np.ndarray:
+    """(K, 2) velocities at the history's time stamps, or the track's own if it has no history.
+
+    Differences are taken over about ``baseline_s`` (half before, half after each sample,
+    clipped at the ends): at a tracker's 10 Hz, neighbouring samples are 0.1 s apart and
+    their difference is mostly position noise (3 cm of noise is 0.4 m/s of velocity noise),
+    while over 0.8 s it is the walk.
+    """
     h = tr.history
     if len(h) >= 2:
         t = h[:, 0]
-        dt = np.diff(t)
-        if np.all(dt > 0):
-            # Central differences inside, one-sided at the ends (np.gradient is 10x slower here).
-            xy = h[:, 1:3]
-            v = np.empty_like(xy)
-            v[0] = (xy[1] - xy[0]) / dt[0]
-            v[-1] = (xy[-1] - xy[-2]) / dt[-1]
-            if len(h) > 2:
-                v[1:-1] = (xy[2:] - xy[:-2]) / (t[2:] - t[:-2])[:, None]
-            return v
+        if np.all(np.diff(t) > 0):
+            hi = np.clip(np.searchsorted(t, t + baseline_s / 2, side="left"), 0, len(t) - 1)
+            lo = np.clip(np.searchsorted(t, t - baseline_s / 2, side="right") - 1, 0, len(t) - 1)
+            same = hi == lo
+            hi = np.where(same, np.minimum(hi + 1, len(t) - 1), hi)
+            lo = np.where(same & (hi == lo), np.maximum(lo - 1, 0), lo)
+            return (h[hi, 1:3] - h[lo, 1:3]) / (t[hi] - t[lo])[:, None]
     return np.tile([tr.vx, tr.vy], (max(len(h), 1), 1))
 
 
-def resample(tracks: tuple[Track, ...], t0: float, t1: float, period: float) -> tuple[np.ndarray, ...]:
+def resample(
+    tracks: tuple[Track, ...], t0: float, t1: float, period: float, velocity_baseline_s: float = 0.8
+) -> tuple[np.ndarray, ...]:
     """Positions and velocities of all tracks on a common grid over [t0, t1].
 
     Returns ``(grid, pos, vel, valid)``: pos/vel are (N, K, 2), valid is (N, K) and marks the
@@ -95,7 +101,7 @@ def resample(tracks: tuple[Track, ...], t0: float, t1: float, period: float) -> 
         h = tr.history
         if len(h) == 0:
             h = np.array([[tr.t, tr.x, tr.y]])
-        v = _velocity_history(tr) if len(tr.history) else np.array([[tr.vx, tr.vy]])
+        v = _velocity_history(tr, velocity_baseline_s) if len(tr.history) else np.array([[tr.vx, tr.vy]])
         keep = (h[:, 0] >= t0 - 1e-9) & (h[:, 0] <= t1 + 1e-9)
         h, v = h[keep], v[keep]
         if len(h) == 0:
@@ -133,7 +139,7 @@ def pair_stats(scene: Scene, params: PartitionParams) -> PairStats:
     """Mean distance and velocity difference of every pair over their common time in the window."""
     t1 = scene.t
     t0 = t1 - params.window_s
-    _, pos, vel, valid = resample(scene.tracks, t0, t1, params.sample_period_s)
+    _, pos, vel, valid = resample(scene.tracks, t0, t1, params.sample_period_s, params.velocity_baseline_s)
     both = valid[:, None, :] & valid[None, :, :]  # (N, N, K)
     cnt = both.sum(axis=2)
     safe = np.maximum(cnt, 1)

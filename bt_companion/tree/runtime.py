@@ -87,8 +87,11 @@ class Runtime:
         clock = self.context.clock
         try:
             self.setup()
-            t_start = clock.now()
-            t_next = t_start
+            # Tick k is due at t_base + k * period (not a running sum, which drifts by float
+            # error so that a skill testing now() >= 3.0 would fire a tick late).
+            t_base = clock.now()
+            t_start = t_base
+            k = 0
             ticks = 0
             while True:
                 if stop is not None and stop():
@@ -99,9 +102,11 @@ class Runtime:
                     break
                 self.tick_once()
                 ticks += 1
-                t_next += self.period_s
+                k += 1
+                t_next = t_base + k * self.period_s
                 now = clock.now()
                 if now > t_next:  # fell behind: do not try to catch up with a burst of ticks
+                    t_base, k = now, 0
                     t_next = now
                 clock.sleep_until(t_next)
         finally:
