@@ -35,6 +35,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from bt_companion.model import Cell, Group, Scene
 
@@ -50,7 +51,8 @@ class SpaceParams:
     robot's footprint radius plus a margin. A cell is ``blocked`` when an obstacle point lies
     within ``line_of_sight_m`` of the segment from the group centroid to it.
     ``still_speed_mps``: below this mean speed the group has no heading and the global frame
-    is used.
+    is used. Obstacle distances are exact up to ``obstacle_range_m``; beyond it they may
+    read larger (or inf), which no rule here distinguishes from "far".
     """
 
     delta_m: float = 0.5
@@ -62,6 +64,7 @@ class SpaceParams:
     obstacle_clearance_m: float = 0.6
     occupied_radius_m: float = 0.3
     line_of_sight_m: float = 0.25
+    obstacle_range_m: float = 5.0
 
     def __post_init__(self) -> None:
         if self.frame not in FRAMES:
@@ -193,16 +196,19 @@ def group_heading(scene: Scene, members: frozenset[int], still_speed_mps: float)
 
 
 def _nearest(points: np.ndarray, centres: np.ndarray) -> np.ndarray:
-    """(M, N) distance from each centre to the nearest of ``points`` (K, 2); inf if none."""
+    """(M, N) distance from each centre to the nearest of ``points`` (K, 2); inf if none.
+
+    A k-d tree, because the obstacle layer of a corridor holds thousands of points and a
+    brute-force (cells x points) table costs several milliseconds per tick.
+    """
     if len(points) == 0:
         return np.full(centres.shape[:2], np.inf)
     flat = centres.reshape(-1, 2)
-    best = np.full(len(flat), np.inf)
-    # Chunk the points so a dense obstacle cloud does not build a huge (cells x points) array.
-    for k in range(0, len(points), 2048):
-        d = np.linalg.norm(flat[:, None, :] - points[None, k : k + 2048, :], axis=2).min(axis=1)
-        best = np.minimum(best, d)
-    return best.reshape(centres.shape[:2])
+    if len(points) <= 64:
+        d = np.linalg.norm(flat[:, None, :] - points[None, :, :], axis=2).min(axis=1)
+    else:
+        d, _ = cKDTree(points).query(flat, k=1)
+    return np.asarray(d, dtype=float).reshape(centres.shape[:2])
 
 
 def _blocked(centres: np.ndarray, origin: np.ndarray, points: np.ndarray, radius: float) -> np.ndarray:
@@ -271,7 +277,11 @@ def build_space(
     obstacles = np.asarray(scene.obstacles, dtype=float).reshape(-1, 2)
     member_d = _nearest(pts, centres)
     person_d = _nearest(everyone, centres)
-    obstacle_d = _nearest(obstacles, centres)
+    # Only points near the grid can be anyone's nearest within obstacle_range_m: crop first.
+    lo_xy = centres.reshape(-1, 2).min(axis=0) - params.obstacle_range_m
+    hi_xy = centres.reshape(-1, 2).max(axis=0) + params.obstacle_range_m
+    near = obstacles[np.all((obstacles >= lo_xy) & (obstacles <= hi_xy), axis=1)]
+    obstacle_d = _nearest(near, centres)
     blocked = _blocked(centres, origin, obstacles, params.line_of_sight_m)
     unsafe = (person_d < params.person_clearance_m) | (obstacle_d < params.obstacle_clearance_m) | blocked
     return InteractionSpace(

@@ -83,10 +83,11 @@ class IdentifyGroup(Skill):
         now = self.clock.now()
         scene = Scene(t=robot.t, robot=robot, tracks=tuple(tracks), obstacles=obstacles)
         live = scene.track_ids
+        self._note_triggers(scene)
         channel = service.channels["group"]
         channel.poll()
         group, source, fallback = self._choose(scene, live, service, now)
-        if self._should_ask(now, scene, service):
+        if self._should_ask(now, service):
             # Ask with the group in force *now* as the previous answer: with a latency model the
             # answer just delivered this tick is the newest belief, and a reasoner with
             # hysteresis must build on it, not on the one before.
@@ -109,7 +110,14 @@ class IdentifyGroup(Skill):
         return Status.SUCCESS
 
     # -- when to ask -----------------------------------------------------------------------
-    def _should_ask(self, now: float, scene: Scene, service: ReasonerService) -> bool:
+    def _note_triggers(self, scene: Scene) -> None:
+        """Remember a reason to ask again: ``requery`` bumped, or tracks changed near the group."""
+        requery = int(self.read_input("requery", 0) or 0)
+        if requery != self._last_requery or self._tracks_changed_near_group(scene):
+            self._want = True
+        self._last_requery = requery
+
+    def _should_ask(self, now: float, service: ReasonerService) -> bool:
         """Ask when the channel is free and the period is up or something changed.
 
         A trigger that comes while a request is in flight is remembered and asked as soon
@@ -117,10 +125,6 @@ class IdentifyGroup(Skill):
         request queued earlier would carry a stale previous group, and a reasoner with
         hysteresis would build on the wrong belief.
         """
-        requery = int(self.read_input("requery", 0) or 0)
-        if requery != self._last_requery or self._tracks_changed_near_group(scene):
-            self._want = True
-        self._last_requery = requery
         if service.channels["group"].busy:
             return False
         period = self.params.period_s if self.params.period_s is not None else service.profile.period_s

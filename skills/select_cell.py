@@ -23,9 +23,10 @@ class SelectCell(Skill):
     """Pick the companion cell: the reasoner's answer while fresh -> geometric reasoner -> FAILURE.
 
     The reasoner is asked without blocking, on a period and whenever the group changes
-    (``requery``) or the grid changes shape. Its (row, col) is used while fresh, if it was
-    asked about the same group and grid shape, and if that cell is in the grid and safe
-    *now* (the grid moves with the group; its centre is taken from the live grid). Else the
+    (or ``requery`` is bumped). Its (row, col) is used while fresh, if it was asked about
+    the same group, and if that cell is in the grid and safe *now*: the grid moves with
+    the group, so the centre is taken from the live grid, and if the grid changed shape
+    since, the cell at the same place relative to the group is used. Else the
     geometric reasoner answers on the tick. If it finds no safe cell either, the skill fails
     so that a FixedCell sibling (in a Selector) takes over. ``source`` on the blackboard
     says which is in force.
@@ -63,7 +64,7 @@ class SelectCell(Skill):
         self._previous: Cell | None = None
         self._last_ask: float | None = None
         self._last_requery = 0
-        self._asked_shape: tuple[int, int] | None = None
+        self._asked_members: frozenset[int] | None = None
         self._want = False
         self._fallback: tuple[float, tuple, Any] | None = None
 
@@ -88,11 +89,11 @@ class SelectCell(Skill):
         channel = service.channels["cell"]
         channel.poll()
         cell, source, fallback = self._choose(scene, group, space, service, now)
-        if self._should_ask(now, space, service):
+        if self._should_ask(now, group, service):
             # The cell in force now is the previous answer the reasoner keeps to (stability).
             channel.submit(scene, group, space, cell if cell is not None else self._previous)
             self._last_ask = now
-            self._asked_shape = (space.n_rows, space.n_cols)
+            self._asked_members = group.members
             self._want = False
             if channel.poll() is not None:  # an inline reasoner without a latency model answers at once
                 cell, source, fallback = self._choose(scene, group, space, service, now)
@@ -108,15 +109,17 @@ class SelectCell(Skill):
         self.feedback_message = f"cell (row {cell.row}, col {cell.col}) from {source}"
         return Status.SUCCESS
 
-    def _should_ask(self, now: float, space: InteractionSpace, service: ReasonerService) -> bool:
-        """Ask when the channel is free and the period is up, the group changed or the grid reshaped.
+    def _should_ask(self, now: float, group: Group, service: ReasonerService) -> bool:
+        """Ask when the channel is free and the period is up or the group changed.
 
         A trigger during a request in flight is remembered and asked when the channel is
-        free, with the newest space and the cell in force then (see IdentifyGroup).
+        free, with the newest space and the cell in force then (see IdentifyGroup). A grid
+        that only changed shape is no reason to ask: the answer is carried over by position
+        (see ``_live_slot``).
         """
         requery = int(self.read_input("requery", 0) or 0)
-        reshaped = self._asked_shape is not None and self._asked_shape != (space.n_rows, space.n_cols)
-        if requery != self._last_requery or reshaped:
+        regrouped = self._asked_members is not None and self._asked_members != group.members
+        if requery != self._last_requery or regrouped:
             self._want = True
         self._last_requery = requery
         if service.channels["cell"].busy:

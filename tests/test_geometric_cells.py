@@ -78,7 +78,7 @@ def test_hysteresis_no_swinging_sides():
         ans, space = choose(scene(robot_y=-2.5), previous=prev)
         assert local(space, ans.cell)[1] > 0
         prev = ans.cell
-    assert "kept previous cell" in ans.reasoning
+    assert "kept previous slot" in ans.reasoning
     # A wall closing in on the left: first the robot drops back a little on its side ...
     wall = [[x, 2.2] for x in np.arange(6.0, 14.0, 0.1)]
     ans, space = choose(scene(obstacles=wall, robot_y=-2.5), previous=prev)
@@ -118,3 +118,16 @@ def test_no_admissible_cell_is_an_error_answer():
                                                for dy in np.arange(-3, 3.1, 0.9)))
     ans, _ = choose(scene(*crowd))
     assert not ans.ok and ans.cell is None and "grid" in ans.error
+
+
+def test_moves_in_steps_while_the_previous_slot_is_fine():
+    sc = scene(robot_y=-1.8)
+    space = build_space(sc, G)
+    # A previous answer (e.g. a VLM's) 2 m behind the right-hand slot: still admissible.
+    prev_rc = space.index_of(space.to_odom(np.array([-2.0, -1.8])))
+    assert space.is_safe(*prev_rc)
+    prev = space.cell(*prev_rc)
+    ans = GeometricReasoner().select_cell(sc, G, space, prev)
+    step = np.hypot(ans.cell.x - prev.x, ans.cell.y - prev.y)
+    assert 0.0 < step <= 1.0 + 1e-9
+    assert local(space, ans.cell)[0] > local(space, prev)[0]  # towards abreast

@@ -133,22 +133,25 @@ def test_pipeline_keeps_id_through_a_0_8_s_occlusion_in_point_clouds():
 
 
 def test_member_hidden_for_seconds_behind_a_nearer_person_keeps_its_id():
-    """A and B walk away from the sensor; B falls in behind A, is hidden for 5 s, steps out again."""
+    """A and B walk away from the sensor; B falls in behind A, is hidden for 5 s, steps out again.
+
+    While hidden, B is predicted walking with the visible people near it (here A).
+    """
     tr = PeopleTracker()
     sensor = np.zeros(2)
 
     def b_offset(t):  # B's sideways offset: beside A, then behind it (0), then out again
         if t < 1.0:
-            return 1.0
+            return 0.6
         if t < 2.0:
-            return 1.0 - (t - 1.0)
+            return 0.6 * (2.0 - t)
         return 0.0 if t < 7.0 else 0.4
 
     t, tracks, hidden = 0.0, (), ()
     b_id = None
     while t < 7.6:
         a = [2.0 + t, 0.0]
-        b = [3.5 + t, b_offset(t)]
+        b = [3.2 + t, b_offset(t)]
         visible = [a] if 2.0 <= t < 7.0 else [a, b]
         tracks = tr.step(t, np.array(visible), sensor)
         if b_id is None and t > 0.5:
@@ -158,7 +161,7 @@ def test_member_hidden_for_seconds_behind_a_nearer_person_keeps_its_id():
         t = round(t + DT, 6)
     (b_hidden,) = [tk for tk in hidden if tk.id == b_id]  # reported while hidden ...
     assert b_hidden.confidence < 1.0  # ... as a belief, not a sighting
-    assert b_hidden.x == pytest.approx(3.5 + 6.9, abs=0.4)  # walked on with A
+    assert b_hidden.x == pytest.approx(3.2 + 6.9, abs=0.4)  # walked on with A
     assert b_id in {tk.id for tk in tracks}  # and found again under its own ID
     assert len(tracks) == 2
 
@@ -174,3 +177,27 @@ def test_missed_track_in_plain_view_is_not_kept_as_hidden():
         tracks = tr.step(t, np.array([[2.0, 0.0]]), sensor)
         t += DT
     assert len(tracks) == 1
+
+
+def test_member_who_sped_up_while_hidden_is_reacquired_under_its_id():
+    """B is hidden behind A for 4 s and comes out 0.9 m ahead of where walking with A puts it."""
+    tr = PeopleTracker()
+    sensor = np.zeros(2)
+    t, b_id, tracks = 0.0, None, ()
+    while t < 6.0:
+        a = [2.0 + t, 0.0]
+        if t < 1.0:
+            visible = [a, [3.2 + t, 0.6]]
+        elif t < 2.0:
+            visible = [a, [3.2 + t, 0.6 * (2.0 - t)]]
+        elif t < 5.5:
+            visible = [a]  # hidden behind A (and, unseen, pulling 0.9 m ahead)
+        else:
+            visible = [a, [3.2 + t + 0.9, 0.4]]
+        tracks = tr.step(t, np.array(visible), sensor)
+        if b_id is None and t > 0.5:
+            b_id = max(tracks, key=lambda tk: tk.x).id
+        t = round(t + DT, 6)
+    assert len(tracks) == 2
+    assert b_id in {tk.id for tk in tracks}
+    assert max(tracks, key=lambda tk: tk.x).id == b_id

@@ -20,6 +20,7 @@ from bt_companion.model import Cell, Group, RobotState, Scene
 from bt_companion.reasoning.base import CellAnswer, GroupAnswer
 from bt_companion.reasoning.profiles import ReasonerProfile
 from bt_companion.reasoning.service import ReasonerService
+from bt_companion.skills.select_cell import _live_slot
 from bt_companion.space import build_space
 from bt_companion.tree.clock import ManualClock
 from bt_companion.tree.context import Context
@@ -329,8 +330,7 @@ def test_select_cell_answer_about_another_group_is_not_used(tmp_path):
         wait_for(lambda: service.channels["cell"].poll() is not None or service.channels["cell"].latest)
         publish(scene_at(clock.now()), frozenset({1, 2}))  # member 3 left; no requery yet
         rt.tick_once()
-        assert get("/cell_source") in ("geometric (fallback: answer is about another group)",
-                                       "geometric (fallback: grid changed shape)")
+        assert get("/cell_source") == "geometric (fallback: answer is about another group)"
         assert isinstance(get("/cell"), Cell)
     finally:
         rt.shutdown()
@@ -359,3 +359,57 @@ def test_latency_model_from_config_delays_answers_in_sim_time(tmp_path):
         assert get("/group").members == frozenset({1, 2, 3})
     finally:
         rt.shutdown()
+
+
+def test_answer_carried_to_a_reshaped_grid_by_position():
+    """A grid that gained a row keeps the answered place relative to the group, not its (row, col)."""
+    scene = scene_at(10.0)
+    members = frozenset({1, 2, 3})
+    asked = build_space(scene, members)
+    answered = asked.cell(1, 5)
+    moved = [tr if tr.id != 2 else walking_track(2, tr.x, tr.y + 0.6, tr.vx, tr.vy, tr.t) for tr in scene.tracks]
+    live = build_space(Scene(t=scene.t, robot=scene.robot, tracks=tuple(moved)), members)
+    assert (live.n_rows, live.n_cols) != (asked.n_rows, asked.n_cols)
+    row, col = _live_slot(answered, asked, live)
+    here = live.to_local(live.cell(row, col).position)
+    there = asked.to_local(answered.position)
+    assert np.abs(here - there).max() <= live.params.delta_m / 2 + 1e-9
+    assert _live_slot(answered, asked, asked) == (1, 5)
+
+
+SIM_TREE = """
+format: bt_companion/1
+main: T
+trees:
+  T:
+    root:
+      type: Sequence
+      memory: false
+      children:
+        - {type: ReadSensors, out: {frame: "{frame}", robot: "{robot}"}}
+        - {type: DetectPeople, in: {frame: "{frame}"}, out: {tracks: "{tracks}", obstacles: "{obstacles}"}}
+        - type: IdentifyGroup
+          params: {reasoner: vlm}
+          in: {tracks: "{tracks}", robot: "{robot}", obstacles: "{obstacles}", requery: "{requery}"}
+          out: {group: "{group}", source: "{group_source}", stats: "{reasoner_stats}"}
+        - type: CheckMembershipChange
+          in: {group: "{group}"}
+          out: {events: "{events}", requery: "{requery}"}
+        - {type: FollowNearest, params: {offset_m: 1.0}, in: {tracks: "{tracks}", robot: "{robot}"},
+           out: {command: "{command}"}}
+"""
+
+
+def test_in_the_sim_with_a_modelled_vlm_latency(tmp_path):
+    """s3 (a member leaves) in sim time with the paper's Gemini 2.5 Flash Lite latency model."""
+    from bt_companion.sim.runner import run_episode
+
+    tree = tmp_path / "t.yaml"
+    tree.write_text(SIM_TREE)
+    config = {"reasoners": {"vlm": {"backend": "geometric", "latency": {"paper": "gemini-2.5-flash-lite"}}}}
+    result = run_episode("s3_member_leaves", tree, seed=0, config=config)
+    assert result["reasoner_latency_s"] == pytest.approx(1.12, rel=0.25)  # sim time, not wall time
+    assert result["reasoner_calls"] >= 20
+    assert 0.5 < result["fallback_s"] < 20.0  # the fallback covers the wait for the first answer
+    assert result["group_id_accuracy"] > 0.85
+    assert result["membership_change_delay_s"] is not None

@@ -48,6 +48,8 @@ class TrackerConfig:
     occluded_max_s: float = 60.0     # a track hidden behind a nearer person lives this long unseen
     report_occluded_s: float = 60.0  # ... and is reported for this long (at its prediction)
     max_pos_std_m: float = 0.6       # cap on a coasting track's position spread
+    reacquire_growth_mps: float = 0.3  # an unseen track's gate grows this much per second unseen ...
+    reacquire_max_m: float = 1.2     # ... up to this
     occluder_half_width_m: float = 0.25  # shadow cast by a detected person
     neighbour_radius_m: float = 1.5  # a hidden track walks with the visible people this close
     history_s: float = 4.0           # trajectory window kept per track
@@ -182,11 +184,18 @@ class PeopleTracker:
         confirmed = [tr for tr in self._tracks if tr.confirmed]
         tentative = [tr for tr in self._tracks if not tr.confirmed]
         hit: set[int] = set()
-        for group in (confirmed, tentative):
+        for stage in ("confirmed", "reacquire", "tentative"):
             free = np.flatnonzero(unmatched)
+            if stage == "confirmed":
+                group = confirmed
+            elif stage == "reacquire":  # unseen tracks get a wider gate for what nobody else took
+                group = [tr for tr in confirmed if tr.id not in hit]
+            else:
+                group = tentative
             if not group or free.size == 0:
                 continue
-            for ti, di in self._assign(group, z[free]):
+            pairs = self._reacquire(group, z[free], t) if stage == "reacquire" else self._assign(group, z[free])
+            for ti, di in pairs:
                 tr = group[ti]
                 tr.update(z[free[di]], cfg)
                 unmatched[free[di]] = False
@@ -265,6 +274,25 @@ class PeopleTracker:
                 close = np.hypot(*(seen_xy - tr.x[:2]).T) < cfg.neighbour_radius_m
                 if close.any():  # people walk with their group: borrow its velocity
                     tr.x[2:] = 0.5 * tr.x[2:] + 0.5 * seen_v[close].mean(axis=0)
+
+    def _reacquire(self, group: list[_KalmanTrack], z: np.ndarray, t: float) -> list[tuple[int, int]]:
+        """Match unseen tracks to detections nobody claimed, within a gate that grows while unseen.
+
+        A member hidden for seconds is predicted walking with the group, but people change
+        pace while out of sight; when they reappear farther from the prediction than the
+        normal gate, this gives them back their own ID instead of a new one (which the
+        group reasoner would read as a member lost and a stranger come).
+        """
+        cfg = self.config
+        gates = np.array([min(cfg.reacquire_max_m, cfg.gate_m + cfg.reacquire_growth_mps * (t - tr.last_hit_t))
+                          for tr in group])
+        pos = np.array([tr.x[:2] for tr in group])
+        d = np.linalg.norm(pos[:, None, :] - z[None, :, :], axis=2)
+        ok = d <= gates[:, None]
+        if not ok.any():
+            return []
+        rows, cols = linear_sum_assignment(np.where(ok, d, _BIG))
+        return [(int(i), int(j)) for i, j in zip(rows, cols, strict=True) if ok[i, j]]
 
     def _assign(self, group: list[_KalmanTrack], z: np.ndarray) -> list[tuple[int, int]]:
         """Pairs (track index, detection index) of the gated minimum-cost assignment."""

@@ -26,8 +26,10 @@ soft terms: walk beside the group (lateral gap ``lateral_gap_m`` from the outerm
 on that side, abreast of the group centre), prefer the freer side (far from obstacles and
 from non-members, including where they will be in a second or two, which is what makes the
 robot yield to an approaching newcomer), and stay close to the previous slot. Hysteresis:
-the previous slot is kept unless another cell is cheaper by ``switch_margin``, and changing
-sides costs ``side_switch_cost``, so the robot does not swing from one side to the other.
+the previous slot is kept unless another cell is cheaper by ``switch_margin``, changing
+sides costs ``side_switch_cost``, and while the previous slot is still admissible the new
+cell is at most ``max_step_m`` from it; so the robot does not swing from one side to the
+other, and moves in steps (it jumps only when its slot has become unsafe).
 """
 
 from __future__ import annotations
@@ -88,6 +90,7 @@ class CellParams:
                                                                   at +1 s, +2 s)
             + w_previous |c - previous slot|^2 + side_switch_cost [side changed]
             + w_robot |c - robot|                       (mild) the side the robot is already on
+    and, while the previous slot is admissible, only cells within ``max_step_m`` of it.
     ``gap`` is the lateral distance past the outermost member on the cell's side (in the
     group's heading frame); for a group standing still (global frame) it is the distance to
     the nearest member. ``front_margin_m``: cells more than this ahead of the front member and
@@ -110,6 +113,7 @@ class CellParams:
     w_previous: float = 0.5
     side_switch_cost: float = 2.0
     switch_margin: float = 0.5
+    max_step_m: float = 1.0
     w_robot: float = 0.05
     front_margin_m: float = 0.25
     corridor_margin_m: float = 0.5
@@ -147,6 +151,9 @@ class GeometricReasoner:
     def __init__(self, name: str = BACKEND, **params: Any) -> None:
         self.name = name
         self.partition_params, self.companion, self.cell_params = _params_from_kwargs(params)
+        # The last cell this reasoner answered and its offset from the group centroid in the
+        # group's frame: the slot to keep when asked again with that cell as ``previous``.
+        self._last: tuple[Cell, np.ndarray] | None = None
 
     # --- partition ----------------------------------------------------------------
     def partition(self, scene: Scene) -> list[frozenset[int]]:
@@ -256,21 +263,42 @@ class GeometricReasoner:
     ) -> CellAnswer:
         """The cheapest admissible cell (see :class:`CellParams`), with hysteresis on ``previous``."""
         t0 = time.perf_counter()
-        costs, why = cell_costs(scene, group, space, previous, self.cell_params)
+        slot = self._slot(space, previous)
+        costs, why = cell_costs(scene, group, space, previous, self.cell_params, slot)
         if not np.isfinite(costs).any():
             return CellAnswer(None, why, time.perf_counter() - t0, self.name, scene.t, error=why)
+        reach = ""
+        if slot is not None and np.isfinite(costs[slot[0] - 1, slot[1] - 1]):
+            # Smooth: while the previous slot is still admissible, move at most max_step_m.
+            pu, pv = space.local_of_cell(*slot)
+            loc = space.to_local(space.centres)
+            far = np.hypot(loc[..., 0] - pu, loc[..., 1] - pv) > self.cell_params.max_step_m + 1e-9
+            costs = np.where(far, np.inf, costs)
+            reach = f" within {self.cell_params.max_step_m:g} m"
         r, c = np.unravel_index(int(np.argmin(costs)), costs.shape)
         best = (int(r) + 1, int(c) + 1)
-        reason = f"cheapest admissible cell {best} (cost {costs[r, c]:.2f})"
-        slot = previous_slot(space, previous)
+        reason = f"cheapest admissible cell{reach} {best} (cost {costs[r, c]:.2f})"
         if slot is not None and np.isfinite(costs[slot[0] - 1, slot[1] - 1]):
             kept = costs[slot[0] - 1, slot[1] - 1]
             if kept <= costs[r, c] + self.cell_params.switch_margin:
                 best = slot
-                reason = f"kept previous cell {slot} (cost {kept:.2f}; best other {costs[r, c]:.2f})"
-        return CellAnswer(
-            space.cell(*best), f"{why}; {reason}", time.perf_counter() - t0, self.name, scene.t
-        )
+                reason = f"kept previous slot {slot} (cost {kept:.2f}; best other {costs[r, c]:.2f})"
+        cell = space.cell(*best)
+        self._last = (cell, space.to_local(cell.position))
+        return CellAnswer(cell, f"{why}; {reason}", time.perf_counter() - t0, self.name, scene.t)
+
+    def _slot(self, space: InteractionSpace, previous: Cell | None) -> tuple[int, int] | None:
+        """Where ``previous`` lies in the current grid, relative to the group.
+
+        If ``previous`` is this reasoner's own last answer, its remembered offset from the
+        group centroid (in the group's frame) is carried into the new grid, which stays right
+        when the grid changes shape; any other cell (a VLM's) is taken by (row, col).
+        """
+        if previous is None:
+            return None
+        if self._last is not None and self._last[0] == previous:
+            return space.index_of(space.to_odom(self._last[1]))
+        return previous_slot(space, previous)
 
 
 def previous_slot(space: InteractionSpace, previous: Cell | None) -> tuple[int, int] | None:
@@ -303,9 +331,17 @@ def _between_mask(centres: np.ndarray, members: np.ndarray, angle_deg: float, pa
 
 
 def cell_costs(
-    scene: Scene, group: Group, space: InteractionSpace, previous: Cell | None, p: CellParams
+    scene: Scene,
+    group: Group,
+    space: InteractionSpace,
+    previous: Cell | None,
+    p: CellParams,
+    slot: tuple[int, int] | None = None,
 ) -> tuple[np.ndarray, str]:
-    """(M, N) cost of every cell (inf where excluded) and a one-line account of the exclusions."""
+    """(M, N) cost of every cell (inf where excluded) and a one-line account of the exclusions.
+
+    ``slot`` is the previous answer's (row, col) in this grid; by default ``previous``'s own.
+    """
     members = [tr for tr in scene.tracks if tr.id in group.members]
     if not members:
         return np.full(space.unsafe.shape, np.inf), "no member of the group is visible"
@@ -355,7 +391,7 @@ def cell_costs(
         excluded |= soon
     total = lateral + longitudinal + obstacle + people
     total = total + p.w_robot * np.linalg.norm(space.centres - scene.robot.position, axis=2)
-    slot = previous_slot(space, previous)
+    slot = slot if slot is not None else previous_slot(space, previous)
     if slot is not None:
         pu, pv = space.local_of_cell(*slot)
         total = total + p.w_previous * ((u - pu) ** 2 + (v - pv) ** 2)

@@ -110,6 +110,8 @@ class ReasonerService:
             "superseded": sum(ch.stats.superseded for ch in self.channels.values()),
             "rejected": rejections.counts if rejections is not None else {},
             "last_error": {q: ch.last_error for q, ch in self.channels.items() if ch.last_error},
+            "prompt_version": {q: getattr(ch.latest.answer, "prompt_version", "")
+                               for q, ch in self.channels.items() if ch.latest is not None},
         }
 
     def close(self) -> None:

@@ -184,7 +184,11 @@ class VlmReasoner:
         else:
             reason, detail = "transport", str(exc)
         self.rejections.reject(reason)
-        log.warning("%s %s: answer not used (%s: %s)", self.name, question, reason, detail)
+        # A dead server fails every request: say so the first time and then every 20th time,
+        # so the log stays readable; the counts are in the run's reasoner stats.
+        n = self.rejections.counts.get(reason, 0)
+        level = logging.WARNING if n == 1 or n % 20 == 0 else logging.DEBUG
+        log.log(level, "%s %s: answer not used (%s: %s) [%d so far]", self.name, question, reason, detail, n)
         return f"{reason}: {detail}"
 
     def _remember_robot(self, scene: Scene) -> None:
