@@ -123,8 +123,8 @@ def test_no_admissible_cell_is_an_error_answer():
 def test_moves_in_steps_while_the_previous_slot_is_fine():
     sc = scene(robot_y=-1.8)
     space = build_space(sc, G)
-    # A previous answer (e.g. a VLM's) 2 m behind the right-hand slot: still admissible.
-    prev_rc = space.index_of(space.to_odom(np.array([-2.0, -1.8])))
+    # A previous answer (e.g. a VLM's) 1.5 m behind the right-hand slot: still admissible.
+    prev_rc = space.index_of(space.to_odom(np.array([-1.5, -2.0])))
     assert space.is_safe(*prev_rc)
     prev = space.cell(*prev_rc)
     ans = GeometricReasoner().select_cell(sc, G, space, prev)
