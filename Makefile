@@ -8,7 +8,7 @@ TORCH  ?= torch==2.13.0
 EXTRAS_RUN  := vlm
 EXTRAS_TEST := ros,vlm,local-vlm,bench,dev
 SCENARIO ?= s3_member_leaves
-TREE     ?= follow_nearest
+TREE     ?= companion
 SEED     ?= 0
 
 .PHONY: run test install install-run lint bench clean
