@@ -48,6 +48,8 @@ class DetectPeople(Skill):
                                      description="clustering cell size (points closer join)"),
         "max_range_m": Param(float, default=12.0, minimum=1.0,
                              description="ignore returns farther than this"),
+        "person_max_height_m": Param(float, default=1.82, minimum=1.0, maximum=2.5,
+                                     description="taller clusters are obstacles (sim people are 1.75 m)"),
         "birth_hits": Param(int, default=3, minimum=1,
                             description="scans with a hit before a track is reported"),
         "death_timeout_s": Param(float, default=1.8, minimum=0.1,
@@ -64,7 +66,8 @@ class DetectPeople(Skill):
     def on_setup(self, context: Context) -> None:
         p = self.params
         detector = make_detector(
-            p.detector, weights=p.weights, cell_m=p.cluster_tolerance_m, max_range_m=p.max_range_m
+            p.detector, weights=p.weights, cell_m=p.cluster_tolerance_m, max_range_m=p.max_range_m,
+            person_max_top_m=p.person_max_height_m, wall_support_z_m=p.person_max_height_m - 0.04,
         )
         try:
             tracker_cfg = TrackerConfig(

@@ -84,6 +84,9 @@ class TrackWithMPPICBF(Skill):
                                      description="SUCCESS within this distance when slow (0: keep RUNNING)"),
         "device": Param(str, default="", description="torch device: cpu, cuda, auto; '' = config control.device"),
         "seed": Param(int, default=0, description="noise seed; the same seed gives the same commands"),
+        "threads": Param(int, default=1, minimum=0,
+                         description="torch threads while planning (0: leave torch's setting); 1 avoids "
+                                     "OpenMP stalls on a shared CPU"),
         "compile": Param(bool, default=False,
                          description="torch.compile the batch at setup (tens of seconds) for faster ticks"),
     }
@@ -99,7 +102,7 @@ class TrackWithMPPICBF(Skill):
                 samples=p.samples, horizon=p.horizon, dt=p.dt, temperature=p.temperature,
                 w_x=p.w_x, w_y=p.w_y, w_yaw=p.w_yaw, w_o=p.w_o, tau=p.tau, w_cbf=p.w_cbf,
                 cbf_gamma=p.cbf_gamma, person_radius=p.person_radius, tracking_frame=p.tracking_frame,
-                seed=p.seed, device=device, compile=p.compile,
+                seed=p.seed, device=device, compile=p.compile, threads=p.threads or None,
             )
             limits = MotionLimits(vx_max=p.vx_max, vx_min=p.vx_min, vy_max=p.vy_max, wz_max=p.wz_max,
                                   ax_max=p.a_max, ay_max=p.a_max, aw_max=p.aw_max)

@@ -196,3 +196,22 @@ def test_ticks_faster_than_dt_still_move_the_plan_on():
         ctl._t_prev = 0.05 * i
         shifts += int(not torch.equal(before, ctl.U))
     assert shifts == 4
+
+
+def test_threads_apply_during_the_call_only():
+    seen = []
+    ctl = MPPICBF(replace(CFG, threads=1))
+    original = ctl._command
+
+    def spy(*args):
+        seen.append(torch.get_num_threads())
+        return original(*args)
+
+    ctl._command = spy
+    torch.set_num_threads(2)
+    try:
+        ctl.command(RobotState(t=0.0, x=0.0, y=0.0, yaw=0.0), Goal(1.0, 0.0))
+        assert seen == [1]
+        assert torch.get_num_threads() == 2
+    finally:
+        torch.set_num_threads(1)

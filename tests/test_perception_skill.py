@@ -7,6 +7,7 @@ import py_trees
 import pytest
 from py_trees.common import Status
 
+from bt_companion.errors import ConfigError
 from bt_companion.io import SensorExtrinsic, SensorFrame
 from bt_companion.model import RobotState, Track
 from bt_companion.perception.synthetic import cast, person
@@ -98,3 +99,19 @@ def test_lidar_frames_become_tracks_in_odom_once_per_scan(runtime):
     assert tracks[0].x == pytest.approx(10.0, abs=0.1)
     assert tracks[0].y == pytest.approx(8.0, abs=0.1)
     assert tracks[0].history.shape[1] == 3
+
+
+def test_bad_parameters_fail_at_load_time(tmp_path):
+    from bt_companion.tree.loader import TreeLoadError
+
+    path = tmp_path / "bad.yaml"
+    path.write_text(TREE.replace("{birth_hits: 2}", "{detector: yolo}"))
+    with pytest.raises(TreeLoadError, match="detector"):
+        load_tree(path)
+    path.write_text(TREE.replace("{birth_hits: 2}", "{detector: learned, weights: /nonexistent/pillars.pt}"))
+    tree = load_tree(path)
+    try:
+        with pytest.raises(ConfigError, match="not found"):
+            Runtime(tree=tree, context=Context(io=_FrameIO(), clock=ManualClock())).setup()
+    finally:
+        py_trees.blackboard.Blackboard.clear()

@@ -75,6 +75,7 @@ class MPPIConfig:
     seed: int = 0
     device: str = "cpu"  # "cpu", "cuda", "cuda:N" or "auto"
     compile: bool = False  # torch.compile the batch (fused.py): faster calls, tens of seconds to start
+    threads: int | None = None  # torch intra-op threads during command(); None: leave torch's setting
 
     def __post_init__(self) -> None:
         if self.samples < 2:
@@ -95,6 +96,8 @@ class MPPIConfig:
             raise ValueError(f"MPPIConfig.noise_sigma must be three positive numbers, got {self.noise_sigma}")
         if len(self.w_acc) != 3 or min(self.w_acc) < 0:
             raise ValueError(f"MPPIConfig.w_acc must be three non-negative numbers, got {self.w_acc}")
+        if self.threads is not None and self.threads < 1:
+            raise ValueError(f"MPPIConfig.threads must be >= 1 or None, got {self.threads}")
         if self.tracking_frame not in ("goal", "odom"):
             raise ValueError(f"MPPIConfig.tracking_frame must be 'goal' or 'odom', got {self.tracking_frame!r}")
 
@@ -210,7 +213,6 @@ class MPPICBF:
     def previous_command(self) -> np.ndarray | None:
         return None if self._v_prev is None else self._v_prev.copy()
 
-    @torch.inference_mode()
     def command(
         self,
         robot: RobotState,
@@ -218,7 +220,28 @@ class MPPICBF:
         tracks: tuple[Track, ...] = (),
         costmap: LocalCostmap | None = None,
     ) -> ControlResult:
-        """Plan from ``robot`` towards ``goal`` and return the (shielded) command to send now."""
+        """Plan from ``robot`` towards ``goal`` and return the (shielded) command to send now.
+
+        With ``config.threads`` set, torch's intra-op thread count is that number for the
+        duration of the call and restored after. Why: on a CPU shared with other busy
+        processes, OpenMP's parallel regions wait for a descheduled worker, and a 1.5 ms
+        command took 13-140 ms at 2 threads on the 2-core dev machine under load, against
+        1.4 ms at 1 thread; an idle machine gains only ~10% from the second thread at K=1000.
+        """
+        n = self.config.threads
+        if n is None or n == torch.get_num_threads():
+            return self._command(robot, goal, tracks, costmap)
+        old = torch.get_num_threads()
+        torch.set_num_threads(n)
+        try:
+            return self._command(robot, goal, tracks, costmap)
+        finally:
+            torch.set_num_threads(old)
+
+    @torch.inference_mode()
+    def _command(
+        self, robot: RobotState, goal: Goal, tracks: tuple[Track, ...], costmap: LocalCostmap | None
+    ) -> ControlResult:
         cfg, lim = self.config, self.limits
         dt, k, t = cfg.dt, self._k, self._t
         values = (robot.t, robot.x, robot.y, robot.yaw, robot.vx, robot.vy, robot.wz, goal.x, goal.y)

@@ -21,9 +21,22 @@ Why this design, for a 20k-point scan on two shared CPU cores:
   the centroid of the points lies in front of the body's centre, by 0.09 m (chest in
   view) to 0.15 m (flank in view). The centroid is pushed back along the ray by an
   amount that follows from an ellipse body model and the visible width (``centre``).
+* **Walls are not rows of people.** Cells with a return above person height (and their
+  neighbours) are obstacles before clustering, which also cuts a person loose from the
+  wall they stand at; far away, where the beams are sparse and a stretch of wall misses
+  that band, a person-sized piece lying on the line of the wall's tall returns is
+  rejected (``_TallPoints``), as is a flat piece (a body's visible arc is curved).
+* **Cost.** One point per ``voxel_m`` voxel is kept (a person at a metre returns
+  thousands), the count/top/bottom gates run on all components at once, vectorised,
+  and only the survivors get per-component work; 20k points take a few milliseconds.
 
 Everything not accepted as a person becomes the obstacle layer: one point per occupied
 cell, in odom.
+
+The height defaults fit the simulator (everyone 1.75 m tall, walls 2.0 m, furniture
+1.2 m): on a robot among real people raise ``person_max_top_m`` (and
+``wall_support_z_m`` with it) to about 2.1 m; walls are then rejected by the line test
+alone.
 """
 
 from __future__ import annotations
@@ -199,7 +212,6 @@ class ClassicalDetector:
 
     def __init__(self, config: DetectorConfig | None = None) -> None:
         self.config = config or DetectorConfig()
-        self._origin = np.zeros(2, dtype=np.int64)  # odom cell of grid index (0, 0), per scan
 
     # -- public --------------------------------------------------------------------
     def detect(self, points: np.ndarray, sensor: Pose2D, sensor_z_m: float = 0.4) -> DetectionResult:
@@ -208,7 +220,7 @@ class ClassicalDetector:
         pts = self.preprocess(points, sensor)
         if pts.shape[0] == 0:
             return DetectionResult(detections=(), obstacles=np.zeros((0, 2)))
-        labels, n_comp, cells, occupied = self._components(pts)
+        labels, n_comp, cells, occupied, origin = self._components(pts)
         order = np.argsort(labels, kind="stable")
         pts, cells = pts[order], cells[order]
         bounds = np.searchsorted(labels[order], np.arange(n_comp + 2))
@@ -224,7 +236,7 @@ class ClassicalDetector:
                 person_cells = cells[start + used]
                 occupied[person_cells[:, 0], person_cells[:, 1]] = False
         # The obstacle layer: every occupied cell that no accepted person stands in.
-        obstacles = (np.argwhere(occupied) + self._origin + 0.5) * cfg.cell_m
+        obstacles = (np.argwhere(occupied) + origin + 0.5) * cfg.cell_m
         return DetectionResult(detections=self._suppress_twins(detections), obstacles=obstacles)
 
     def _suppress_twins(self, detections: list[Detection]) -> tuple[Detection, ...]:
@@ -307,11 +319,11 @@ class ClassicalDetector:
         return pts
 
     # -- clustering ----------------------------------------------------------------
-    def _components(self, pts: np.ndarray) -> tuple[np.ndarray, int, np.ndarray, np.ndarray]:
+    def _components(self, pts: np.ndarray) -> tuple[np.ndarray, int, np.ndarray, np.ndarray, np.ndarray]:
         """Label every point with its 8-connected grid component (1..n); 0 for tall cells.
 
-        Returns the labels, their number, each point's cell (N, 2) and the occupancy grid
-        (cell ``(i, j)`` is at ``(self._origin + (i, j)) * cell_m`` in odom).
+        Returns the labels, their number, each point's cell (N, 2), the occupancy grid and
+        its origin (cell ``(i, j)`` spans ``(origin + (i, j)) * cell_m`` in odom).
 
         A cell holding a return above ``person_max_top_m`` belongs to something taller
         than a person (a wall, a pillar); it and its 8 neighbours go straight to the
@@ -320,8 +332,8 @@ class ClassicalDetector:
         """
         cfg = self.config
         idx = np.floor(pts[:, :2] / cfg.cell_m).astype(np.int64)
-        self._origin = idx.min(axis=0)
-        idx -= self._origin
+        origin = idx.min(axis=0)
+        idx -= origin
         shape = tuple(int(v) + 1 for v in idx.max(axis=0))
         occupied = np.zeros(shape, dtype=bool)
         occupied[idx[:, 0], idx[:, 1]] = True
@@ -332,7 +344,7 @@ class ClassicalDetector:
             tall[idx[tall_pts, 0], idx[tall_pts, 1]] = True
             grid &= ~_dilate3(tall)
         lab, n = ndimage.label(grid, structure=np.ones((3, 3), dtype=bool))
-        return lab[idx[:, 0], idx[:, 1]], int(n), idx, occupied
+        return lab[idx[:, 0], idx[:, 1]], int(n), idx, occupied, origin
 
     def _people_in_component(
         self, pts: np.ndarray, sensor_xy: np.ndarray, sensor_z_m: float, tall: _TallPoints | None

@@ -9,12 +9,23 @@ Why these choices:
   gated both statistically and by a hard distance, because greedy nearest-neighbour
   swaps IDs exactly where it matters: people walking shoulder to shoulder. Confirmed
   tracks are assigned before tentative ones so a clutter blip cannot steal a person.
-* **Birth after ``birth_hits`` hits, death after ``death_timeout_s`` without one**: a
-  hidden member coasts on its prediction (its gate grows with its covariance) and picks
-  up its own ID when it reappears. IDs count up from 1 and are never reused, so a new ID
-  always means a new track; group reasoning reads an ID switch as someone leaving.
+* **Birth after ``birth_hits`` hits, death after ``death_timeout_s`` without one.** IDs
+  count up from 1 and are never reused, so a new ID always means a new track; group
+  reasoning reads an ID switch as someone leaving.
+* **Occlusion reasoning.** Beside a group, a LiDAR 0.4 m up sees members behind each
+  other for many seconds at a time. A missed track lying in the shadow of a nearer
+  detection is *hidden*, not gone: it lives (up to ``occluded_max_s``), walks with the
+  visible people around it (a group moves together; its own velocity would carry it
+  out of the shadow), and is reported at its prediction with a confidence that falls
+  with the time unseen, so consumers can tell a belief from a sighting. When it
+  reappears it is re-acquired with a gate that grows with the time unseen
+  (``reacquire_*``), from detections no visible track explains.
 * A **history window** of filtered positions per track feeds the reasoners' trajectory
   similarity.
+
+Known limit: a member who leaves while hidden, along a path that stays in the shadow,
+is reported where the group would have carried them until the shadow clears or
+``occluded_max_s`` runs out.
 """
 
 from __future__ import annotations
