@@ -133,3 +133,11 @@ def test_plane_ground_mode_handles_a_pitched_cloud():
     plane = ClassicalDetector(DetectorConfig(ground="plane")).detect(odom, s)
     assert band.obstacles.shape[0] > plane.obstacles.shape[0]
     assert len(plane.detections) == 1
+
+
+@pytest.mark.parametrize("distance", [0.9, 1.3, 2.5])
+def test_a_pillar_beside_the_robot_is_not_a_person(distance):
+    """A 0.6 m wide, 1.2 m tall pillar: near, its top is out of view and only the width tells."""
+    result = _detect([Cylinder(distance, 0.0, 0.3, 0.0, 1.2)])
+    assert result.detections == ()
+    assert result.obstacles.shape[0] > 0

@@ -79,3 +79,15 @@ def test_odometry_yaw_and_nan_refused():
 def test_command_to_twist():
     twist = command_to_twist(VelocityCommand(0.5, -0.2, 0.3), geometry_msgs.Twist)
     assert (twist.linear.x, twist.linear.y, twist.angular.z) == pytest.approx((0.5, -0.2, 0.3))
+
+
+def test_reasoner_parameter_aliases_the_vlm_profile():
+    from bt_companion.errors import UserError
+    from bt_companion.ros.companion_node import _alias_vlm_profile
+
+    config = {"reasoners": {"local": {"backend": "openai", "base_url": "http://127.0.0.1:8000/v1", "model": "m"}}}
+    assert _alias_vlm_profile(config, "local", "run.yaml")["reasoners"]["vlm"]["model"] == "m"
+    assert _alias_vlm_profile({}, "offline", "")["reasoners"]["vlm"] == {"backend": "geometric"}
+    assert _alias_vlm_profile(config, "", "run.yaml") is config
+    with pytest.raises(UserError, match=r"reasoner .cloud. is not a profile of run\.yaml; profiles: local"):
+        _alias_vlm_profile(config, "cloud", "run.yaml")

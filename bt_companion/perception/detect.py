@@ -67,6 +67,7 @@ class DetectorConfig:
     min_points: int = 8                # a person has at least this many returns
     person_split_width_m: float = 0.62  # a cluster longer than this may be several people
     person_max_width_m: float = 0.75   # one person's largest horizontal extent
+    person_max_width_near_m: float = 0.52  # ... when the head is out of view (sim bodies: 0.45 m)
     person_min_width_m: float = 0.05
     person_max_top_m: float = 1.82     # taller than this is not a person (the sim: people 1.75, walls 2.0)
     wall_support_z_m: float = 1.78     # returns above this (over any head) are evidence of a wall
@@ -452,7 +453,11 @@ class ClassicalDetector:
             return None
         along = (xy - mean) @ axis
         width = float(along.max() - along.min())
-        if width > cfg.person_max_width_m or width < cfg.person_min_width_m:
+        # With the top of the body out of view, height tells a person from a pillar no more,
+        # and only the width can: a body is at most shoulder-wide.
+        head_in_view = visible_top - cfg.top_margin_m >= cfg.person_min_top_m
+        max_width = cfg.person_max_width_m if head_in_view else cfg.person_max_width_near_m
+        if width > max_width or width < cfg.person_min_width_m:
             return None
         cx, cy = self.centre(xy, sensor_xy, mean)
         score = min(1.0, n / (4.0 * cfg.min_points))

@@ -124,6 +124,26 @@ def _load_config(path: str) -> dict[str, Any]:
     return dict(doc)
 
 
+def _alias_vlm_profile(config: dict[str, Any], reasoner: str, source: str) -> dict[str, Any]:
+    """Make the trees' ``reasoner: vlm`` use the profile named by the ``reasoner`` parameter.
+
+    Trees name the role (``vlm``), the operator picks the model at launch: ``-p reasoner:=local``
+    points ``vlm`` at the config's ``local`` profile without editing any tree.
+    """
+    from bt_companion.errors import UserError
+
+    if not reasoner or reasoner == "vlm":
+        return config
+    profiles = dict(config.get("reasoners") or {})
+    if reasoner == "offline" and reasoner not in profiles:
+        profiles["offline"] = {"backend": "geometric"}
+    if reasoner not in profiles:
+        raise UserError(f"reasoner '{reasoner}' is not a profile of {source or 'the run config (none given)'}; "
+                        f"profiles: {', '.join(sorted(profiles)) or 'none'}")
+    profiles["vlm"] = profiles[reasoner]
+    return {**config, "reasoners": profiles}
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     args = _parse_args(argv)
@@ -145,9 +165,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         }
         extrinsic = SensorExtrinsic(*(float(node.declare_parameter(f"sensor_{k}", d).value)
                                       for k, d in (("x", 0.0), ("y", 0.0), ("z", 0.4), ("yaw", 0.0))))
-        config = _load_config(params["config"])
-        if params["reasoner"]:
-            config["vlm_profile"] = params["reasoner"]
+        config = _alias_vlm_profile(_load_config(params["config"]), params["reasoner"], params["config"])
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         tree = load_tree(params["tree"])
