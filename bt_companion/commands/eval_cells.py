@@ -26,8 +26,7 @@ import math
 from pathlib import Path
 from typing import Any
 
-import yaml
-
+from bt_companion.config import load_run_config
 from bt_companion.errors import UserError
 from bt_companion.reasoning.cells_eval import AnswerRecord, generate_scene, run_scene, summarise
 
@@ -52,19 +51,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _load_config(path: str | None) -> dict[str, Any]:
-    if path is None:
-        return {}
-    try:
-        data = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise UserError(f"cannot read config {path}: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        raise UserError(f"{path}: not valid YAML: {exc}") from None
-    if data is None:
-        return {}
-    if not isinstance(data, dict):
-        raise UserError(f"{path}: a run configuration must be a mapping")
-    return data
+    return load_run_config(path)
 
 
 def _reasoner(profile_name: str, config: dict[str, Any]) -> tuple[Any, str]:

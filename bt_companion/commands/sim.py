@@ -9,11 +9,9 @@ from __future__ import annotations
 
 import argparse
 import json
-from pathlib import Path
 from typing import Any
 
-import yaml
-
+from bt_companion.config import load_run_config
 from bt_companion.errors import UserError
 
 
@@ -35,20 +33,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _load_config(path: str | None) -> dict[str, Any]:
-    if path is None:
-        return {}
-    p = Path(path)
-    try:
-        data = yaml.safe_load(p.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise UserError(f"cannot read config {path}: {exc.strerror}") from None
-    except yaml.YAMLError as exc:
-        raise UserError(f"{path}: not valid YAML: {exc}") from None
-    if data is None:
-        return {}
-    if not isinstance(data, dict):
-        raise UserError(f"{path}: a run configuration must be a mapping")
-    return data
+    return load_run_config(path)
 
 
 def run(args: argparse.Namespace) -> int:

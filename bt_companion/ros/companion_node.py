@@ -113,15 +113,9 @@ def _parse_args(argv: Sequence[str]) -> argparse.Namespace:
 
 
 def _load_config(path: str) -> dict[str, Any]:
-    from bt_companion.errors import UserError
-    from bt_companion.yamlsrc import load_yaml
+    from bt_companion.config import load_run_config
 
-    if not path:
-        return {}
-    doc = load_yaml(path)
-    if not isinstance(doc, dict):
-        raise UserError(f"{path}: a run config must be a mapping (with 'reasoners:')")
-    return dict(doc)
+    return load_run_config(path)
 
 
 def _alias_vlm_profile(config: dict[str, Any], reasoner: str, source: str) -> dict[str, Any]:

@@ -1,0 +1,25 @@
+"""The run config loader: plain dicts, and one-line errors that name the file and line."""
+
+from __future__ import annotations
+
+import pytest
+
+from bt_companion.config import load_run_config
+from bt_companion.errors import UserError
+
+
+def test_loads_plain_mapping(write_yaml):
+    path = write_yaml("run.yaml", "reasoners:\n  offline: {backend: geometric}\ncontrol: {device: cpu}\n")
+    config = load_run_config(path)
+    assert config == {"reasoners": {"offline": {"backend": "geometric"}}, "control": {"device": "cpu"}}
+    assert type(config["reasoners"]) is dict
+    assert load_run_config(None) == {} and load_run_config(write_yaml("empty.yaml", "")) == {}
+
+
+def test_errors_name_file_and_line(write_yaml):
+    with pytest.raises(UserError, match=r"run config: .*bad.yaml:3: YAML syntax error"):
+        load_run_config(write_yaml("bad.yaml", "reasoners:\n  vlm: {backend: openai\n"))
+    with pytest.raises(UserError, match=r"list.yaml: a run configuration must be a mapping"):
+        load_run_config(write_yaml("list.yaml", "- a\n- b\n"))
+    with pytest.raises(UserError, match="cannot read file"):
+        load_run_config("/nonexistent/run.yaml")
