@@ -8,7 +8,7 @@ import pytest
 from bt_companion.errors import UserError
 from bt_companion.reasoning.ethucy import read_groups, read_obsmat
 from bt_companion.reasoning.gmitre import GroupScore, gmitre, mitre_links, score_window, with_counterparts
-from bt_companion.reasoning.groups_eval import iter_windows, truth_partition
+from bt_companion.reasoning.groups_eval import causal_velocity, iter_windows, truth_partition
 
 
 def test_plain_mitre_hand_computed():
@@ -146,3 +146,71 @@ def test_windows_and_truth(tmp_path):
     assert w13.scene.track_ids == {1, 3}
     assert w13.scene.track(1).history.shape == (3, 3)
     assert truth_partition([1, 2, 3], [frozenset({1, 2})]) == [frozenset({1, 2}), frozenset({3})]
+
+
+def _reference_gmitre(truth: list[set[int]], pred: list[set[int]]) -> tuple[float, float]:
+    """An independent G-MITRE (Solera et al.): counterparts as negative IDs, and a key group's
+    misses counted as the fewest response groups whose union covers it, minus one."""
+    from itertools import combinations
+
+    def augment(parts: list[set[int]]) -> list[set[int]]:
+        out: list[set[int]] = []
+        for g in parts:
+            if len(g) == 1:
+                out.append(set(g) | {-(next(iter(g)) + 1)})
+            else:
+                out.append(set(g))
+                out.extend({-(i + 1)} for i in g)
+        return out
+
+    def mitre(key: list[set[int]], resp: list[set[int]]) -> tuple[int, int]:
+        correct = needed = 0
+        for s in key:
+            needed += len(s) - 1
+            for k in range(1, len(resp) + 1):
+                if any(s <= set().union(*c) for c in combinations(resp, k)):
+                    correct += len(s) - k
+                    break
+        return correct, needed
+
+    ta, pa = augment(truth), augment(pred)
+    rc, rn = mitre(ta, pa)
+    pc, pn = mitre(pa, ta)
+    return pc / pn, rc / rn
+
+
+def test_gmitre_matches_an_independent_reference_on_random_partitions():
+    rng = np.random.default_rng(7)
+    for _ in range(60):
+        n = int(rng.integers(1, 8))
+        people = list(range(n))
+        truth: dict[int, set[int]] = {}
+        pred: dict[int, set[int]] = {}
+        for i in people:
+            truth.setdefault(int(rng.integers(0, n)), set()).add(i)
+            pred.setdefault(int(rng.integers(0, n)), set()).add(i)
+        t, p = list(truth.values()), list(pred.values())
+        ref_p, ref_r = _reference_gmitre(t, p)
+        got_p, got_r, _ = gmitre(t, p)
+        assert got_p == pytest.approx(ref_p) and got_r == pytest.approx(ref_r)
+
+
+def test_window_velocity_never_reads_past_the_window(tmp_path):
+    # obsmat's vx vy are central differences: at a window's last frame they depend on the
+    # next frame. The scene's velocity must come from the history alone.
+    rows = [
+        "1 1 0.0 0 0.0 9.0 0 9.0",
+        "7 1 0.4 0 0.0 9.0 0 9.0",  # moved 0.4 m in x in 0.4 s: 1 m/s backward difference
+        "13 1 5.0 0 5.0 9.0 0 9.0",
+        "13 2 2.0 0 2.0 9.0 0 9.0",  # seen once in its window: no observed motion
+    ]
+    p = tmp_path / "obsmat.txt"
+    p.write_text("\n".join(rows) + "\n")
+    o = read_obsmat(p)
+    w = next(iter_windows(o, window_s=0.8, stride_s=0.8))
+    assert (w.start_frame, w.end_frame) == (1, 7)
+    tr = w.scene.track(1)
+    assert (tr.vx, tr.vy) == pytest.approx((1.0, 0.0))
+    w2 = next(w for w in iter_windows(o, window_s=0.4, stride_s=0.4) if w.start_frame == 13)
+    assert (w2.scene.track(2).vx, w2.scene.track(2).vy) == (0.0, 0.0)
+    assert causal_velocity(np.array([[0.0, 1.0, 2.0]])) == pytest.approx([0.0, 0.0])

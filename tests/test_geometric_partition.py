@@ -2,13 +2,25 @@
 
 from __future__ import annotations
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from reasoning_helpers import walking_track
 
 from bt_companion.model import RobotState, Scene, Track
 from bt_companion.reasoning.geometric import ETH_PARTITION, GeometricReasoner
-from bt_companion.reasoning.grouping import PartitionParams, cluster, pair_cost, pair_stats, partition, resample
+from bt_companion.reasoning.grouping import (
+    PartitionParams,
+    cluster,
+    grow,
+    grow_threshold,
+    pair_cost,
+    pair_stats,
+    partition,
+    partition_cost,
+    resample,
+)
 
 
 def scene_of(*tracks: Track, t: float = 10.0) -> Scene:
@@ -114,3 +126,69 @@ def test_track_without_history_uses_its_velocity():
     b = Track(id=2, t=10.0, x=0.0, y=0.7, vx=1.0, vy=0.0)
     parts = partition(scene_of(a, b), ETH_PARTITION)
     assert sorted(map(sorted, parts)) == [[1, 2]]
+
+
+def test_distance_std_term_penalises_changing_spacing():
+    # b keeps 0.8 m beside a; c starts 0.8 m beside and drifts out to 2.0 m (same mean speed).
+    a = walking_track(1, 10.0, 0.0, 1.0, 0.0)
+    b = walking_track(2, 10.0, 0.8, 1.0, 0.0)
+    c = walking_track(3, 10.0, 2.0, 1.0, 0.3)
+    p = PartitionParams(window_s=4.0, distance_std_scale_m=0.5)
+    st = pair_stats(scene_of(a, b, c), p)
+    assert st.distance_std[0, 1] == pytest.approx(0.0, abs=1e-9)
+    # Lateral offset grows linearly 0.8 -> 2.0 over the 21 samples: std of a uniform ramp.
+    ramp = np.linspace(0.8, 2.0, 21)
+    assert st.distance_std[0, 2] == pytest.approx(ramp.std(), rel=1e-6)
+    base = pair_cost(st, p)
+    on = partition_cost(st, p)
+    assert on[0, 1] == pytest.approx(base[0, 1])
+    assert on[0, 2] == pytest.approx(base[0, 2] + ramp.std() / 0.5)
+    # The companion logic's link cost (pair_cost) does not carry the term.
+    assert np.array_equal(base, pair_cost(st, replace(p, distance_std_scale_m=0.0)))
+    assert np.array_equal(partition_cost(st, replace(p, distance_std_scale_m=0.0)), base)
+
+
+def test_grow_lets_a_group_absorb_a_looser_member_but_not_a_pair():
+    inf = np.inf
+    # 0-1-2 a tight group; 3 links to 2 at 1.15 (too loose for a pair, fine for a triple).
+    cost = np.array(
+        [
+            [0.0, 0.4, 0.5, 1.6],
+            [0.4, 0.0, 0.4, 1.5],
+            [0.5, 0.4, 0.0, 1.15],
+            [1.6, 1.5, 1.15, 0.0],
+        ]
+    )
+    p = PartitionParams(grow_cost=1.0, grow_cost_per_member=0.2, grow_cost_max=1.3, grow_mean_cost=1.6)
+    parts = grow(cost, cluster(cost, 1.6), p)
+    assert sorted(map(sorted, parts)) == [[0, 1, 2, 3]]
+    # A pair's threshold is grow_cost (1.0 here): the same loose link does not join a pair.
+    pair = np.array([[0.0, 0.4, 1.15], [0.4, 0.0, 1.5], [1.15, 1.5, 0.0]])
+    assert sorted(map(sorted, grow(pair, cluster(pair, 1.6), p))) == [[0, 1], [2]]
+    # Off by default: the strict clustering stands.
+    assert sorted(map(sorted, grow(cost, cluster(cost, 1.6), PartitionParams(grow_cost=1.0)))) == [
+        [0, 1, 2],
+        [3],
+    ]
+    # The mean guard: a loose link to one member is not enough when the rest are strangers.
+    guarded = cost.copy()
+    guarded[3, :2] = guarded[:2, 3] = inf
+    p_guard = PartitionParams(grow_cost=1.0, grow_cost_per_member=0.2, grow_cost_max=1.3, grow_mean_cost=1.6)
+    assert sorted(map(sorted, grow(guarded, cluster(guarded, 1.6), p_guard))) == [[0, 1, 2], [3]]
+    assert grow_threshold(2, p) == pytest.approx(1.0) and grow_threshold(9, p) == pytest.approx(1.3)
+
+
+def test_grow_never_lets_a_bigger_cluster_join_a_smaller_one():
+    # Pair {0,1} and triple {2,3,4}, linked loosely via 1-2: the pair may join the triple,
+    # never the other way round, and the result is one group either way.
+    n = 5
+    cost = np.full((n, n), 1.8)
+    np.fill_diagonal(cost, 0.0)
+    for i, j in ((0, 1), (2, 3), (3, 4), (2, 4)):
+        cost[i, j] = cost[j, i] = 0.3
+    cost[1, 2] = cost[2, 1] = 1.1
+    p = PartitionParams(grow_cost=1.05, grow_cost_per_member=0.1, grow_cost_max=1.3, grow_mean_cost=1.7)
+    assert sorted(map(sorted, grow(cost, cluster(cost, 1.6), p))) == [[0, 1, 2, 3, 4]]
+    # A stricter mean guard keeps them apart (mean of the 2x3 block is (1.1 + 5 * 1.8) / 6).
+    strict = replace(p, grow_mean_cost=1.6)
+    assert sorted(map(sorted, grow(cost, cluster(cost, 1.6), strict))) == [[0, 1], [2, 3, 4]]

@@ -13,6 +13,13 @@ only over the time both were seen. Pairs seen together for too short a time are 
 linked. Linked pairs are then merged by single linkage with a guard: two clusters are only
 merged if their *average* pair cost stays below the link threshold too, so a crowd of
 independent walkers does not chain into one group.
+
+Established groups then grow (:func:`grow`): a person (or a smaller cluster) joins a group
+of two or more at a laxer link threshold that rises with the group's size. Why: larger
+groups walk in looser formations (lines, V-shapes, a member a few steps ahead; Moussaid et
+al., PLoS ONE 2010), so their outer members are further from their nearest companion than
+the two people of a pair are from each other, while a pair itself must still meet the
+strict threshold, which keeps strangers walking side by side in one stream apart.
 """
 
 from __future__ import annotations
@@ -29,10 +36,11 @@ class PartitionParams:
     """Tunable thresholds of :func:`partition`; one set serves the sim and ETH/UCY alike.
 
     The defaults are the one set scored by ``eval-groups`` on both seq_eth and seq_hotel,
-    chosen by a coarse grid search over both sequences together (README, "Group
-    identification"). ``window_s`` is the lookback over each track's history (10 s: a few
-    seconds more than the evaluation window tell companions from people who happen to walk
-    alongside for a moment). People standing still are not linked by default
+    chosen by a search over both sequences together (there is no held-out sequence, so the
+    scores are in-sample). ``window_s`` is the lookback over each track's history (20 s,
+    never past the scene's time: the whole co-presence of most pairs, which tells companions
+    from people who happen to walk alongside for a moment; the companion logic replaces it
+    with its own short windows). People standing still are not linked by default
     (``standing_distance_m = 0``): in the annotations, strangers waiting near each other are
     not groups; the companion logic of the geometric reasoner sets its own value.
 
@@ -43,22 +51,36 @@ class PartitionParams:
     heading is what separates companions (abreast: small ``lon``) from strangers in the same
     stream (one behind the other, same velocity). A pair is linked when the cost is below 1
     and the mean distance is below ``max_distance_m``; clusters merge while their mean pair
-    cost stays below ``merge_mean_cost``. Pairs of
+    cost stays below ``merge_mean_cost``. ``distance_std_scale_m`` (0 = off) adds, in the
+    scene partition only (:func:`partition_cost`), the standard deviation of the pair's
+    distance over their common time divided by it: companions keep their spacing, while
+    strangers' spacing changes as they converge or pass, and over many seconds position
+    noise averages out.
+
+    Growing (see :func:`grow`): a cluster of ``k >= 2`` people absorbs a smaller cluster whose
+    cheapest link to it is below ``min(grow_cost + grow_cost_per_member * (k - 2),
+    grow_cost_max)`` and whose mean (capped) pair cost to it is below ``grow_mean_cost``;
+    ``grow_cost <= 1`` with ``grow_cost_per_member = 0`` turns growing off. Pairs of
     people who are both standing (mean speed below ``standing_speed_mps``) compare by
     distance only, against ``standing_distance_m``, because their velocities are noise.
     """
 
-    window_s: float = 10.0
-    longitudinal_scale_m: float = 2.0
-    lateral_scale_m: float = 2.6
-    velocity_scale_mps: float = 1.2
-    merge_mean_cost: float = 1.6
+    window_s: float = 20.0
+    longitudinal_scale_m: float = 1.85
+    lateral_scale_m: float = 2.2
+    velocity_scale_mps: float = 1.4
+    merge_mean_cost: float = 1.5
     max_distance_m: float = 3.0
     standing_speed_mps: float = 0.5
     standing_distance_m: float = 0.0
     min_overlap_s: float = 0.0
     sample_period_s: float = 0.2
     velocity_baseline_s: float = 0.8
+    distance_std_scale_m: float = 2.8
+    grow_cost: float = 1.2
+    grow_cost_per_member: float = 0.1
+    grow_cost_max: float = 1.5
+    grow_mean_cost: float = 1.7
 
 
 def _velocity_history(tr: Track, baseline_s: float = 0.8) -> np.ndarray:
@@ -125,7 +147,8 @@ def resample(
 @dataclass(frozen=True)
 class PairStats:
     """Pairwise window statistics, (N, N) arrays: overlap seconds, mean distance, mean offsets
-    along and across the pair's mean heading, mean |dv|, mean speed of the pair."""
+    along and across the pair's mean heading, mean |dv|, mean speed of the pair, and the
+    standard deviation of the distance."""
 
     overlap_s: np.ndarray
     distance: np.ndarray
@@ -133,6 +156,7 @@ class PairStats:
     lateral: np.ndarray
     dvel: np.ndarray
     speed: np.ndarray
+    distance_std: np.ndarray
 
 
 def pair_stats(scene: Scene, params: PartitionParams) -> PairStats:
@@ -153,13 +177,16 @@ def pair_stats(scene: Scene, params: PartitionParams) -> PairStats:
     spd = np.linalg.norm(vel, axis=2)
     mspd = 0.5 * (spd[:, None, :] + spd[None, :, :])
     inf = np.where(cnt > 0, 0.0, np.inf)
+    mean_d = (dist * both).sum(2) / safe
+    var_d = np.clip((dist**2 * both).sum(2) / safe - mean_d**2, 0.0, None)
     return PairStats(
         overlap_s=(cnt - 1).clip(min=0) * params.sample_period_s,
-        distance=(dist * both).sum(2) / safe + inf,
+        distance=mean_d + inf,
         longitudinal=(lon * both).sum(2) / safe + inf,
         lateral=(lat * both).sum(2) / safe + inf,
         dvel=(dv * both).sum(2) / safe + inf,
         speed=(mspd * both).sum(2) / safe + inf,
+        distance_std=np.sqrt(var_d) + inf,
     )
 
 
@@ -179,6 +206,23 @@ def pair_cost(stats: PairStats, params: PartitionParams) -> np.ndarray:
     cost = np.where(stats.speed < params.standing_speed_mps, standing, moving)
     cost = np.where(stats.overlap_s + 1e-9 >= params.min_overlap_s, cost, np.inf)
     np.fill_diagonal(cost, 0.0)
+    return cost
+
+
+def partition_cost(stats: PairStats, params: PartitionParams) -> np.ndarray:
+    """:func:`pair_cost` plus the spacing-stability term of the scene partition.
+
+    Why only here: over the scene partition's long lookback (``window_s``, many seconds of
+    co-presence) a steady spacing marks companions and a changing one marks people
+    converging or passing. The companion logic of the geometric reasoner judges joining over
+    a couple of seconds, during which a newcomer closing in on the group changes its spacing
+    by definition; the term would only delay that, so it uses :func:`pair_cost` alone.
+    """
+    cost = pair_cost(stats, params)
+    if params.distance_std_scale_m > 0:
+        extra = np.where(np.isfinite(stats.distance_std), stats.distance_std, 0.0)
+        cost = cost + extra / params.distance_std_scale_m
+        np.fill_diagonal(cost, 0.0)
     return cost
 
 
@@ -210,11 +254,52 @@ def cluster(cost: np.ndarray, merge_mean_cost: float = 1.0) -> list[list[int]]:
     return [sorted(m) for m in members.values()]
 
 
+def grow_threshold(size: int, params: PartitionParams) -> float:
+    """Link threshold for joining a group of ``size`` people (see :class:`PartitionParams`)."""
+    return min(params.grow_cost + params.grow_cost_per_member * (size - 2), params.grow_cost_max)
+
+
+def grow(cost: np.ndarray, parts: list[list[int]], params: PartitionParams) -> list[list[int]]:
+    """Let groups of two or more absorb smaller clusters at a size-dependent, laxer threshold.
+
+    Repeatedly takes the candidate whose cheapest link to a group undercuts that group's
+    threshold (:func:`grow_threshold`) by the most, provided the mean pair cost between the
+    two (unlinked pairs capped at 2, as in :func:`cluster`) stays below ``grow_mean_cost``
+    so that one close neighbour cannot pull a whole stranger cluster in. Only a cluster no
+    larger than the group can join it: two equally sized groups are peers, and if they belong
+    together :func:`cluster` has already linked them at the strict threshold.
+    """
+    parts = [list(p) for p in parts]
+    while True:
+        best: tuple[float, int, int] | None = None
+        for gi, grp in enumerate(parts):
+            if len(grp) < 2:
+                continue
+            thr = grow_threshold(len(grp), params)
+            if thr <= 1.0:
+                continue
+            for ci, cand in enumerate(parts):
+                if ci == gi or len(cand) > len(grp):
+                    continue
+                block = cost[np.ix_(grp, cand)]
+                margin = float(block.min()) - thr
+                if margin >= 0 or np.minimum(block, 2.0).mean() >= params.grow_mean_cost:
+                    continue
+                if best is None or margin < best[0]:
+                    best = (margin, gi, ci)
+        if best is None:
+            return [sorted(p) for p in parts]
+        _, gi, ci = best
+        parts[gi].extend(parts[ci])
+        del parts[ci]
+
+
 def partition(scene: Scene, params: PartitionParams | None = None) -> list[frozenset[int]]:
     """All tracks of ``scene`` as disjoint groups (singletons included), by track ID."""
     params = params or PartitionParams()
     if not scene.tracks:
         return []
-    cost = pair_cost(pair_stats(scene, params), params)
+    cost = partition_cost(pair_stats(scene, params), params)
     ids = [tr.id for tr in scene.tracks]
-    return [frozenset(ids[i] for i in grp) for grp in cluster(cost, params.merge_mean_cost)]
+    parts = grow(cost, cluster(cost, params.merge_mean_cost), params)
+    return [frozenset(ids[i] for i in grp) for grp in parts]

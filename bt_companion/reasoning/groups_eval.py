@@ -11,6 +11,11 @@ Each window becomes a :class:`~bt_companion.model.Scene` whose tracks carry the 
 observations as their history, exactly what the tracker hands the reasoner on the robot,
 so the same ``partition()`` code is scored. ETH/UCY has no robot; the scene's robot is a
 stationary placeholder at the origin, which ``partition()`` never reads.
+
+A track's current velocity is the backward difference of its last two observations in the
+window's history (zero with a single observation, as a tracker's fresh track has), never
+obsmat's ``vx vy`` columns: those are central differences (forward at a track's first
+frame), so at a window's last frame they would read the position 0.4 s after the window.
 """
 
 from __future__ import annotations
@@ -70,18 +75,29 @@ def iter_windows(
         start += n_stride * obs.frame_step
 
 
+def causal_velocity(hist: np.ndarray) -> np.ndarray:
+    """Velocity at the last row of a ``(t, x, y)`` history from that row and the one before.
+
+    Zero for a single observation: nothing later than the window's end may be read, and a
+    person seen once has no observed motion yet.
+    """
+    if len(hist) < 2:
+        return np.zeros(2)
+    dt = hist[-1, 0] - hist[-2, 0]
+    return (hist[-1, 1:3] - hist[-2, 1:3]) / dt if dt > 0 else np.zeros(2)
+
+
 def _scene(obs: Obsmat, sel: np.ndarray, t_end: float) -> Scene:
     frames = obs.frames[sel]
     ids = obs.ids[sel]
     xy = obs.xy[sel]
-    vxy = obs.vxy[sel]
     spf = obs.seconds_per_frame
     tracks = []
     for pid in np.unique(ids).tolist():
         m = ids == pid
         t = frames[m] * spf
         hist = np.column_stack([t, xy[m]])
-        v = vxy[m][-1]
+        v = causal_velocity(hist)
         tracks.append(
             Track(
                 id=int(pid),
