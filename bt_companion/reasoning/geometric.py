@@ -154,11 +154,29 @@ class GeometricReasoner:
         # The last cell this reasoner answered and its offset from the group centroid in the
         # group's frame: the slot to keep when asked again with that cell as ``previous``.
         self._last: tuple[Cell, np.ndarray] | None = None
+        # The last scene partition: (scene time, the partition its hysteresis used, the answer).
+        self._last_partition: tuple[float, list[frozenset[int]] | None, list[frozenset[int]]] | None = None
 
     # --- partition ----------------------------------------------------------------
     def partition(self, scene: Scene) -> list[frozenset[int]]:
-        """All tracks of the scene as disjoint groups (singletons included)."""
-        return partition_scene(scene, self.partition_params)
+        """All tracks of the scene as disjoint groups (singletons included).
+
+        Successive calls are one online sequence: the answer to the last earlier scene (at most
+        the partition lookback ``window_s`` before) is the ``previous`` partition whose pairs
+        the hysteresis keeps linked more easily. A scene at the same time as the last one is
+        answered from the same previous partition, so asking twice gives the same answer; a
+        scene earlier than the last one (a new sequence) starts without memory.
+        """
+        previous = None
+        if self._last_partition is not None:
+            t_last, used, answer = self._last_partition
+            if scene.t == t_last:
+                previous = used
+            elif 0.0 < scene.t - t_last <= self.partition_params.window_s:
+                previous = answer
+        parts = partition_scene(scene, self.partition_params, previous)
+        self._last_partition = (scene.t, previous, parts)
+        return parts
 
     # --- companion group ------------------------------------------------------------
     def _companion_partition(self, window_s: float) -> PartitionParams:

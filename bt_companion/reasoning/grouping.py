@@ -20,10 +20,18 @@ groups walk in looser formations (lines, V-shapes, a member a few steps ahead; M
 al., PLoS ONE 2010), so their outer members are further from their nearest companion than
 the two people of a pair are from each other, while a pair itself must still meet the
 strict threshold, which keeps strangers walking side by side in one stream apart.
+
+Over a sequence of scenes the partition keeps its decisions with hysteresis: a pair that
+was in one group in the previous partition has its cost lowered by the fraction
+``hysteresis`` (see :func:`partition`'s ``previous``). Why: the window-averaged cost of a
+real pair hovers around the threshold when one of them lags a step or the pair converges
+after entering, so a memoryless decision flickers from one scene to the next; the previous
+partition is only past data (the scene before), so this is still online inference.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -63,24 +71,29 @@ class PartitionParams:
     ``grow_cost <= 1`` with ``grow_cost_per_member = 0`` turns growing off. Pairs of
     people who are both standing (mean speed below ``standing_speed_mps``) compare by
     distance only, against ``standing_distance_m``, because their velocities are noise.
+
+    ``hysteresis`` (0 = off) is the fraction by which the cost of a pair grouped together in
+    the previous partition is reduced (see :func:`partition`); it lets an established pair
+    stay linked up to a cost of ``1 / (1 - hysteresis)`` while a new pair must still reach 1.
     """
 
     window_s: float = 20.0
     longitudinal_scale_m: float = 1.85
     lateral_scale_m: float = 2.2
     velocity_scale_mps: float = 1.4
-    merge_mean_cost: float = 1.5
+    merge_mean_cost: float = 1.7
     max_distance_m: float = 3.0
     standing_speed_mps: float = 0.5
     standing_distance_m: float = 0.0
     min_overlap_s: float = 0.0
     sample_period_s: float = 0.2
     velocity_baseline_s: float = 0.8
-    distance_std_scale_m: float = 2.8
+    distance_std_scale_m: float = 1.8
     grow_cost: float = 1.2
     grow_cost_per_member: float = 0.1
-    grow_cost_max: float = 1.5
-    grow_mean_cost: float = 1.7
+    grow_cost_max: float = 1.8
+    grow_mean_cost: float = 1.6
+    hysteresis: float = 0.2
 
 
 def _velocity_history(tr: Track, baseline_s: float = 0.8) -> np.ndarray:
@@ -294,12 +307,41 @@ def grow(cost: np.ndarray, parts: list[list[int]], params: PartitionParams) -> l
         del parts[ci]
 
 
-def partition(scene: Scene, params: PartitionParams | None = None) -> list[frozenset[int]]:
-    """All tracks of ``scene`` as disjoint groups (singletons included), by track ID."""
+def apply_hysteresis(
+    cost: np.ndarray, ids: list[int], previous: Sequence[frozenset[int]], hysteresis: float
+) -> np.ndarray:
+    """``cost`` with the pairs that shared a group of two or more in ``previous`` made cheaper.
+
+    Their cost is multiplied by ``1 - hysteresis``; people absent from ``previous`` (new
+    tracks) and former singletons are unaffected, and so is the diagonal.
+    """
+    if hysteresis <= 0 or not previous:
+        return cost
+    label = {i: k for k, grp in enumerate(previous) if len(grp) > 1 for i in grp}
+    lab = np.array([label.get(i, -1 - j) for j, i in enumerate(ids)])
+    same = lab[:, None] == lab[None, :]
+    out = np.where(same, cost * (1.0 - hysteresis), cost)
+    np.fill_diagonal(out, 0.0)
+    return out
+
+
+def partition(
+    scene: Scene,
+    params: PartitionParams | None = None,
+    previous: Sequence[frozenset[int]] | None = None,
+) -> list[frozenset[int]]:
+    """All tracks of ``scene`` as disjoint groups (singletons included), by track ID.
+
+    ``previous`` is the partition of an earlier scene of the same people (the caller's last
+    answer, never a later one); with ``params.hysteresis > 0`` the pairs it grouped are kept
+    linked more easily (see :func:`apply_hysteresis`).
+    """
     params = params or PartitionParams()
     if not scene.tracks:
         return []
     cost = partition_cost(pair_stats(scene, params), params)
     ids = [tr.id for tr in scene.tracks]
+    if previous is not None:
+        cost = apply_hysteresis(cost, ids, previous, params.hysteresis)
     parts = grow(cost, cluster(cost, params.merge_mean_cost), params)
     return [frozenset(ids[i] for i in grp) for grp in parts]
