@@ -12,6 +12,7 @@ from bt_companion.model import RobotState, Scene, Track
 from bt_companion.reasoning.geometric import ETH_PARTITION, GeometricReasoner
 from bt_companion.reasoning.grouping import (
     PartitionParams,
+    apply_hysteresis,
     cluster,
     grow,
     grow_threshold,
@@ -192,3 +193,42 @@ def test_grow_never_lets_a_bigger_cluster_join_a_smaller_one():
     # A stricter mean guard keeps them apart (mean of the 2x3 block is (1.1 + 5 * 1.8) / 6).
     strict = replace(p, grow_mean_cost=1.6)
     assert sorted(map(sorted, grow(cost, cluster(cost, 1.6), strict))) == [[0, 1], [2, 3, 4]]
+
+
+def test_apply_hysteresis_discounts_only_pairs_grouped_before():
+    cost = np.array([[0.0, 1.1, 1.2], [1.1, 0.0, 1.3], [1.2, 1.3, 0.0]])
+    ids = [7, 8, 9]
+    out = apply_hysteresis(cost, ids, [frozenset({7, 8}), frozenset({9})], 0.2)
+    assert out[0, 1] == pytest.approx(1.1 * 0.8) and out[1, 0] == pytest.approx(1.1 * 0.8)
+    assert out[0, 2] == 1.2 and out[1, 2] == 1.3 and np.all(np.diag(out) == 0.0)
+    # Unknown people (new tracks) and off-switch leave the costs alone.
+    assert np.array_equal(apply_hysteresis(cost, ids, [frozenset({1, 2})], 0.2), cost)
+    assert np.array_equal(apply_hysteresis(cost, ids, [frozenset({7, 8})], 0.0), cost)
+
+
+def loose_pair(t: float = 10.0) -> Scene:
+    # Abreast 2.4 m apart, same velocity: cost 2.4 / 2.2 = 1.09, above 1 but below 1 / (1 - 0.2).
+    return scene_of(walking_track(1, 10.0, 0.0, 1.2, 0.0, t), walking_track(2, 10.0, 2.4, 1.2, 0.0, t), t=t)
+
+
+def test_hysteresis_keeps_an_established_pair_but_does_not_create_one():
+    p = replace(ETH_PARTITION, hysteresis=0.2)
+    cost = partition_cost(pair_stats(loose_pair(), p), p)
+    assert 1.0 < cost[0, 1] < 1.0 / (1.0 - p.hysteresis)
+    assert len(partition(loose_pair(), p)) == 2
+    assert len(partition(loose_pair(), p, previous=[frozenset({1}), frozenset({2})])) == 2
+    assert len(partition(loose_pair(), p, previous=[frozenset({1, 2})])) == 1
+    assert len(partition(loose_pair(), replace(p, hysteresis=0.0), previous=[frozenset({1, 2})])) == 2
+
+
+def test_reasoner_partition_remembers_only_the_past_of_one_sequence():
+    r = GeometricReasoner()
+    close = scene_of(walking_track(1, 10.0, 0.0, 1.2, 0.0), walking_track(2, 10.0, 0.8, 1.2, 0.0))
+    assert len(r.partition(close)) == 1  # linked outright at t = 10
+    assert len(r.partition(loose_pair(11.6))) == 1  # kept by the hysteresis
+    assert len(r.partition(loose_pair(11.6))) == 1  # asking again at the same time: same answer
+    # An earlier scene starts a new sequence: no memory, the loose pair alone is not linked.
+    assert len(r.partition(loose_pair(5.0))) == 2
+    # So does a gap longer than the lookback.
+    r.partition(close)
+    assert len(r.partition(loose_pair(10.0 + ETH_PARTITION.window_s + 1.0))) == 2

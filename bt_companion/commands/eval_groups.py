@@ -8,7 +8,8 @@ partitioned by ``GeometricReasoner.partition`` with its built-in parameter set (
 every sequence), and scored with G-MITRE precision/recall/F1 (Solera et al., TPAMI 2016)
 and exact-group F1, beside the all-singletons floor. The reasoner looks at each person's
 trajectory up to the window's end over its own lookback (``window_s`` of its partition
-parameters, 20 s), never past the window's end. ``--predictions-out`` writes
+parameters, 20 s), never past the window's end, and one reasoner answers the windows in time
+order, so it carries its previous answer (pair hysteresis) as it would online. ``--predictions-out`` writes
 ``window_start_frame,window_end_frame,ped_id,group``: one row per person per window; every
 group, singletons included, gets a label of its own (``w<start>_g<k>``).
 

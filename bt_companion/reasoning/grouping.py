@@ -45,7 +45,9 @@ class PartitionParams:
 
     The defaults are the one set scored by ``eval-groups`` on both seq_eth and seq_hotel,
     chosen by a search over both sequences together (there is no held-out sequence, so the
-    scores are in-sample). ``window_s`` is the lookback over each track's history (20 s,
+    scores are in-sample; the hysteresis, which only a caller that passes the previous
+    partition uses, is part of that set: without it these thresholds are worse on seq_eth
+    than the previous memoryless set). ``window_s`` is the lookback over each track's history (20 s,
     never past the scene's time: the whole co-presence of most pairs, which tells companions
     from people who happen to walk alongside for a moment; the companion logic replaces it
     with its own short windows). People standing still are not linked by default

@@ -152,7 +152,12 @@ def evaluate(
     stride_s: float = 1.6,
     history_s: float | None = None,
 ) -> GroupEval:
-    """Run ``partition`` on every window and accumulate G-MITRE and exact-group sums."""
+    """Run ``partition`` on every window and accumulate G-MITRE and exact-group sums.
+
+    Windows are visited in time order and each is asked once, so a partitioner that keeps
+    its last answer (the geometric reasoner's hysteresis) sees the sequence as it would
+    online: every answer depends only on the windows up to and including the current one.
+    """
     total = GroupScore()
     floor = GroupScore()
     results = []
