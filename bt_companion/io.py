@@ -50,6 +50,18 @@ class SensorFrame:
     obstacles: np.ndarray | None = None
     mode: str = "lidar"
 
+    @property
+    def stamp(self) -> float:
+        """Time of the oldest data this frame carries: odometry, and the scan when there is one.
+
+        ``t`` is when the frame was read, which is always "now"; freshness must be judged on
+        the data, so that a LiDAR that stops publishing makes the frame stale even while
+        odometry keeps coming (FreshData with ``stamp_field: stamp``).
+        """
+        if self.points_t is None:
+            return self.robot.t
+        return min(self.robot.t, self.points_t)
+
 
 @runtime_checkable
 class RobotIO(Protocol):

@@ -189,6 +189,7 @@ def test_slow_vlm_never_delays_a_tick_and_fallback_engages_and_releases(tmp_path
         publish(scene_at(clock.now()))
         rt.tick_once()
         assert get("/group_source") == "vlm:openai"  # the fallback is released
+        assert get("/reasoner_stats")["fallback"] == {}  # ...and diagnostics see it released
         assert get("/group").members == frozenset({1, 2})
 
         vlm.mode, vlm.release = "slow", threading.Event()  # no more answers: it goes stale
@@ -199,6 +200,7 @@ def test_slow_vlm_never_delays_a_tick_and_fallback_engages_and_releases(tmp_path
         assert get("/group_source").startswith("geometric (fallback")
         stats = get("/reasoner_stats")
         assert stats["fallback_s"] > 2.0 and stats["calls"] >= 2
+        assert stats["fallback"] == {"group": True}
     finally:
         vlm.release.set()
         rt.shutdown()

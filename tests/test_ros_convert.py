@@ -91,3 +91,12 @@ def test_reasoner_parameter_aliases_the_vlm_profile():
     assert _alias_vlm_profile(config, "", "run.yaml") is config
     with pytest.raises(UserError, match=r"reasoner .cloud. is not a profile of run\.yaml; profiles: local"):
         _alias_vlm_profile(config, "cloud", "run.yaml")
+
+
+def test_fallback_in_force_for_diagnostics():
+    from bt_companion.ros.companion_node import fallback_in_force
+
+    assert fallback_in_force(None, None) == "none"
+    assert fallback_in_force({"fallback": {}, "sources": {"group": "vlm:openai"}}, "vlm:openai") == "none"
+    stats = {"fallback": {"group": True}, "sources": {"group": "geometric (fallback: transport)"}}
+    assert fallback_in_force(stats, "fixed") == "group: geometric (fallback: transport); cell: fixed cell"

@@ -19,7 +19,8 @@ trees:
           memory: false
           children:
             - {type: ReadSensors, out: {frame: "{frame}", robot: "{robot}"}}
-            - {type: FreshData, name: SensorsFresh, params: {max_age_s: 0.5}, in: {value: "{frame}"}}
+            - {type: FreshData, name: SensorsFresh, params: {max_age_s: 0.5, stamp_field: stamp},
+               in: {value: "{frame}"}}
             - {type: DetectPeople, in: {frame: "{frame}"}, out: {tracks: "{tracks}", obstacles: "{obstacles}"}}
             - type: IdentifyGroup
               params: {reasoner: vlm}

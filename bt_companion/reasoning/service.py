@@ -106,6 +106,7 @@ class ReasonerService:
             "latency_s": (sum(latencies) / len(latencies)) if latencies else None,
             "fallback_s": self.fallback_s,
             "sources": dict(self.sources),
+            "fallback": {q: flag for q, flag in self._fallback_flags.items() if flag},
             "deadline_missed": sum(ch.stats.deadline_missed for ch in self.channels.values()),
             "superseded": sum(ch.stats.superseded for ch in self.channels.values()),
             "rejected": rejections.counts if rejections is not None else {},

@@ -118,6 +118,23 @@ def _load_config(path: str) -> dict[str, Any]:
     return load_run_config(path)
 
 
+def fallback_in_force(reasoner_stats: Any, cell_source: Any) -> str:
+    """What an operator must know: which questions run on a fallback now, and why.
+
+    ``reasoner_stats`` is what IdentifyGroup/SelectCell publish (``fallback``: the questions on
+    the geometric fallback, ``sources``: the answer in force per question); a ``fixed`` cell
+    source means even the geometric cell failed and FixedCell is driving.
+    """
+    parts: list[str] = []
+    if isinstance(reasoner_stats, dict):
+        sources = reasoner_stats.get("sources") or {}
+        for question in sorted(reasoner_stats.get("fallback") or {}):
+            parts.append(f"{question}: {sources.get(question, 'fallback')}")
+    if cell_source == "fixed":
+        parts.append("cell: fixed cell")
+    return "; ".join(parts) if parts else "none"
+
+
 def _alias_vlm_profile(config: dict[str, Any], reasoner: str, source: str) -> dict[str, Any]:
     """Make the trees' ``reasoner: vlm`` use the profile named by the ``reasoner`` parameter.
 
@@ -172,8 +189,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             if rt.stats.ticks % max(1, int(params["rate_hz"])):
                 return
             status = DiagnosticStatus(name="bt_companion: tree", hardware_id="companion")
-            fallback = Runtime.blackboard_get("/fallback", "none")
-            status.level = DiagnosticStatus.OK if fallback in ("none", None) else DiagnosticStatus.WARN
+            fallback = fallback_in_force(Runtime.blackboard_get("/reasoner_stats"),
+                                         Runtime.blackboard_get("/cell_source"))
+            status.level = DiagnosticStatus.OK if fallback == "none" else DiagnosticStatus.WARN
             status.message = f"tree {tree.name}: {rt.root.status.value}; fallback: {fallback}"
             s = rt.stats
             status.values = [KeyValue(key="tick_ms_p50", value=f"{s.tick_ms_p50:.2f}"),
