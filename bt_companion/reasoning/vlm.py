@@ -24,7 +24,7 @@ from bt_companion.reasoning import render
 from bt_companion.reasoning.base import CellAnswer, GroupAnswer
 from bt_companion.reasoning.parse import AnswerRejected, RejectionCounter, parse_cell, parse_group
 from bt_companion.reasoning.prompts import format_ids, load_prompt
-from bt_companion.tree.clock import Clock, WallClock
+from bt_companion.clock import Clock, WallClock
 
 if TYPE_CHECKING:
     from bt_companion.space import InteractionSpace

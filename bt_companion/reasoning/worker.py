@@ -34,7 +34,7 @@ from typing import Any, Generic, TypeVar
 
 import numpy as np
 
-from bt_companion.tree.clock import Clock
+from bt_companion.clock import Clock
 
 log = logging.getLogger(__name__)
 

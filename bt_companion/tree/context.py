@@ -6,7 +6,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from bt_companion.io import RobotIO
-from bt_companion.tree.clock import Clock
+from bt_companion.clock import Clock
 
 
 @dataclass
