@@ -15,10 +15,10 @@ from __future__ import annotations
 import logging
 from typing import Any
 
+from bt_companion.clock import Clock
 from bt_companion.errors import ConfigError
 from bt_companion.reasoning.profiles import ReasonerProfile, build_reasoner, resolve_profile
 from bt_companion.reasoning.worker import QuestionChannel
-from bt_companion.clock import Clock
 
 log = logging.getLogger(__name__)
 

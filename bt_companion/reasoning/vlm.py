@@ -19,12 +19,12 @@ from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
+from bt_companion.clock import Clock, WallClock
 from bt_companion.model import Cell, Group, Scene
 from bt_companion.reasoning import render
 from bt_companion.reasoning.base import CellAnswer, GroupAnswer
 from bt_companion.reasoning.parse import AnswerRejected, RejectionCounter, parse_cell, parse_group
 from bt_companion.reasoning.prompts import format_ids, load_prompt
-from bt_companion.clock import Clock, WallClock
 
 if TYPE_CHECKING:
     from bt_companion.space import InteractionSpace

@@ -5,8 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Any
 
-from bt_companion.io import RobotIO
 from bt_companion.clock import Clock
+from bt_companion.io import RobotIO
 
 
 @dataclass
