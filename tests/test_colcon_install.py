@@ -38,8 +38,10 @@ def test_install_tree_has_executable_and_ament_marker(colcon_install):
     assert (colcon_install / "lib" / "bt_companion" / "companion").is_file()
     assert (colcon_install / "share" / "ament_index" / "resource_index" / "packages" / "bt_companion").is_file()
     assert (colcon_install / "share" / "bt_companion" / "package.xml").is_file()
-    assert list((colcon_install / "share" / "bt_companion" / "prompts").glob("*.yaml")) or \
-        not list((REPO / "prompts").glob("*.yaml"))
+    share = colcon_install / "share" / "bt_companion"
+    for folder in ("trees", "prompts", "sim/scenarios"):
+        shipped = {p.name for p in (REPO / folder).glob("*.yaml")}
+        assert shipped and shipped == {p.name for p in (share / folder).glob("*.yaml")}, folder
 
 
 def test_companion_runs_help_from_the_install_tree(colcon_install):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -11,7 +12,9 @@ import pytest
 
 from bt_companion.cli import main
 
-DATA = Path("/work/shared/datasets/eth_ewap")
+# The ETH/UCY sequences live beside the project (../shared/datasets), or where the env var says.
+DATA = Path(os.environ.get("BT_COMPANION_ETH_DIR",
+                           Path(__file__).resolve().parents[2] / "shared" / "datasets" / "eth_ewap"))
 
 
 def write_sequence(tmp_path: Path) -> tuple[Path, Path]:
@@ -94,3 +97,13 @@ def test_real_hotel_beats_the_singletons_floor(capsys):
     assert r["singletons"]["f1"] == pytest.approx(0.80, abs=0.02)
     assert r["gmitre"]["f1"] > r["singletons"]["f1"] + 0.1
     assert np.isfinite(r["exact"]["f1"])
+
+
+@pytest.mark.skipif(not (DATA / "seq_eth" / "obsmat.txt").exists(), reason="ETH data not present")
+@pytest.mark.parametrize(("sequence", "target"), [("seq_eth", 0.90), ("seq_hotel", 0.88)])
+def test_real_sequences_meet_the_gmitre_targets_with_one_parameter_set(sequence, target, capsys):
+    d = DATA / sequence
+    assert main(["eval-groups", "--obsmat", str(d / "obsmat.txt"), "--groups", str(d / "groups.txt"),
+                 "--json"]) == 0
+    r = json.loads(capsys.readouterr().out)
+    assert r["gmitre"]["f1"] >= target, r["gmitre"]

@@ -254,14 +254,7 @@ trees:
 
 
 def test_installed_tree_by_name_is_found():
-    tree = load_tree("follow_nearest") if _has_installed_tree("follow_nearest") else None
-    if tree is None:
-        with pytest.raises(UserError, match="no installed tree 'no_such_tree'"):
-            load_tree("no_such_tree")
-    else:
-        assert tree.name
-
-
-def _has_installed_tree(name: str) -> bool:
-    from importlib import resources
-    return resources.files("bt_companion.trees").joinpath(f"{name}.yaml").is_file()
+    assert load_tree("follow_nearest").name == "FollowNearest"
+    assert load_tree("companion").name == "Companion"
+    with pytest.raises(UserError, match="no installed tree 'companoin' \\(did you mean 'companion'\\?\\)"):
+        load_tree("companoin")

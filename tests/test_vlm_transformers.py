@@ -90,9 +90,10 @@ def test_one_real_generate_through_the_reasoner(backend):
     answer = reasoner.identify_group(group_scene(), previous=None)
     # A random model writes random bytes: the answer must be rejected with a named reason, never used.
     assert answer.prompt_version == "identify_group@1"
-    if not answer.ok:
-        assert answer.error.split(":")[0] in REASONS
-        assert reasoner.rejections.rejected == 1
+    assert answer.latency_s > 0.0 and answer.backend.startswith("transformers")
+    assert not answer.ok and answer.group is None
+    assert answer.error.split(":")[0] in REASONS
+    assert reasoner.rejections.rejected == 1
 
 
 def test_decoding_a_valid_answer(backend, monkeypatch):
