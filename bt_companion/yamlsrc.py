@@ -34,18 +34,25 @@ class YamlSourceError(UserError):
     """The file is not valid YAML, or could not be read."""
 
 
-def _build(node: yaml.Node, path: Path, scalars: yaml.SafeLoader) -> Any:
+def _build(node: yaml.Node, path: Path, scalars: yaml.SafeLoader, seen: set[int] | None = None) -> Any:
+    # A node met twice is a YAML alias. Tree, scenario and config files have no use for them,
+    # and expanding them is how a "billion laughs" file makes a loader hang; refuse them.
+    seen = set() if seen is None else seen
+    if isinstance(node, (yaml.MappingNode, yaml.SequenceNode)):
+        if id(node) in seen:
+            raise YamlSourceError(f"{path}:{node.start_mark.line + 1}: YAML aliases (*name) are not supported")
+        seen.add(id(node))
     if isinstance(node, yaml.MappingNode):
         out = YamlMap()
         out.line = node.start_mark.line + 1
         out.key_lines = {}
         for key_node, value_node in node.value:
-            key = _build(key_node, path, scalars)
+            key = _build(key_node, path, scalars, seen)
             if not isinstance(key, (str, int, float, bool)) or key is None:
                 raise YamlSourceError(f"{path}:{key_node.start_mark.line + 1}: mapping keys must be scalars")
             if key in out:
                 raise YamlSourceError(f"{path}:{key_node.start_mark.line + 1}: duplicate key '{key}'")
-            out[key] = _build(value_node, path, scalars)
+            out[key] = _build(value_node, path, scalars, seen)
             out.key_lines[key] = key_node.start_mark.line + 1
         return out
     if isinstance(node, yaml.SequenceNode):
@@ -53,7 +60,7 @@ def _build(node: yaml.Node, path: Path, scalars: yaml.SafeLoader) -> Any:
         seq.line = node.start_mark.line + 1
         seq.item_lines = []
         for item in node.value:
-            seq.append(_build(item, path, scalars))
+            seq.append(_build(item, path, scalars, seen))
             seq.item_lines.append(item.start_mark.line + 1)
         return seq
     # Scalars: let the safe constructor resolve the tag (int, float, bool, null, str).

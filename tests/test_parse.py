@@ -218,3 +218,16 @@ def test_latency_models():
     assert all(1 <= u.sample(rng) <= 2 for _ in range(100))
     n = LatencyModel.from_config({"dist": "normal", "mean_s": 0.1, "std_s": 1, "min_s": 0.05}, "t")
     assert min(n.sample(rng) for _ in range(200)) == 0.05
+
+
+@pytest.mark.parametrize(
+    ("text", "reason"),
+    [("[" * 100_000, "too_long"), ("[" * 15_000, "not_json"), ('{"members": [' + "9" * 5000 + "]}", "not_json"),
+     ("```json\n" + "[" * 15_000 + "\n```", "not_json")],
+)
+def test_hostile_answers_are_rejections_not_crashes(text, reason):
+    from bt_companion.reasoning.parse import AnswerRejected, extract_json
+
+    with pytest.raises(AnswerRejected) as info:
+        extract_json(text)
+    assert info.value.reason == reason

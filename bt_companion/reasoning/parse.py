@@ -24,6 +24,7 @@ from bt_companion.model import Cell, Group
 # Reasons an answer is rejected; the worker, the metrics and the tests refer to these names.
 REASONS = (
     "empty",          # no text at all
+    "too_long",       # longer than MAX_ANSWER_CHARS: garbage, not an answer
     "not_json",       # neither a JSON object nor exactly one fenced JSON block
     "not_object",     # JSON, but not an object
     "missing_field",  # a required key is absent
@@ -106,6 +107,9 @@ class ParsedCell:
     reasoning: str
 
 
+MAX_ANSWER_CHARS = 20_000  # far beyond any honest answer; bounds the parser's work on garbage
+
+
 def extract_json(text: str | None) -> dict[str, Any]:
     """The JSON object in ``text``: the whole text, or the one fenced block it contains.
 
@@ -115,6 +119,8 @@ def extract_json(text: str | None) -> dict[str, Any]:
     if text is None or not text.strip():
         raise AnswerRejected("empty", "the answer has no text")
     body = text.strip()
+    if len(body) > MAX_ANSWER_CHARS:
+        raise AnswerRejected("too_long", f"{len(body)} characters > {MAX_ANSWER_CHARS}")
     try:
         data = json.loads(body)
     except json.JSONDecodeError:
@@ -126,6 +132,10 @@ def extract_json(text: str | None) -> dict[str, Any]:
             data = json.loads(blocks[0])
         except json.JSONDecodeError as exc:
             raise AnswerRejected("not_json", f"fenced block is not JSON ({exc.msg}) in {_snippet(body)}") from None
+        except (RecursionError, ValueError) as exc:  # absurd nesting, integers over Python's digit limit
+            raise AnswerRejected("not_json", f"fenced block cannot be parsed ({type(exc).__name__})") from None
+    except (RecursionError, ValueError) as exc:
+        raise AnswerRejected("not_json", f"cannot be parsed ({type(exc).__name__}) in {_snippet(body)}") from None
     if not isinstance(data, dict):
         raise AnswerRejected("not_object", f"expected a JSON object, got {type(data).__name__}")
     return data
