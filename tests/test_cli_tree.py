@@ -81,3 +81,9 @@ def test_console_script_version_and_no_traceback_on_yaml_error(write_yaml):
 @pytest.mark.parametrize("tree_file", sorted((Path(__file__).parents[1] / "trees").glob("*.yaml")))
 def test_every_shipped_tree_validates(tree_file, capsys):
     assert main(["tree", "validate", str(tree_file)]) == 0, capsys.readouterr().err
+
+
+def test_dot_into_missing_folder_is_one_line(write_yaml, capsys):
+    assert main(["tree", "dot", str(write_yaml("good.yaml", GOOD)), "-o", "/nonexistent/dir/t.dot"]) == 2
+    err = capsys.readouterr().err
+    assert err == "error: cannot write /nonexistent/dir/t.dot: folder /nonexistent/dir does not exist\n"

@@ -69,8 +69,8 @@ def test_table_output(tmp_path, capsys):
 @pytest.mark.parametrize(
     ("argv", "match"),
     [
-        (["--window-s", "0"], "--window-s must be a positive"),
-        (["--stride-s", "nan"], "--stride-s must be a positive"),
+        (["--window-s", "0"], "--window-s must be a number of seconds"),
+        (["--stride-s", "nan"], "--stride-s must be a number of seconds"),
     ],
 )
 def test_bad_flags_exit_2(tmp_path, capsys, argv, match):
@@ -107,3 +107,21 @@ def test_real_sequences_meet_the_gmitre_targets_with_one_parameter_set(sequence,
                  "--json"]) == 0
     r = json.loads(capsys.readouterr().out)
     assert r["gmitre"]["f1"] >= target, r["gmitre"]
+
+
+@pytest.mark.parametrize(
+    ("obs_text", "groups_text", "flags", "expected"),
+    [
+        (None, "1 2\nnan 3\n", [], "groups.txt:2: IDs must be integers"),
+        (None, "1 2\n", ["--window-s", "1e308"], "--window-s must be a number of seconds in (0, 3600]"),
+        ("1e300 1 0 0 0 0 0 0\n", "1 2\n", [], "obsmat.txt:1: frame and id must be integers"),
+    ],
+)
+def test_hostile_numbers_are_one_line_errors(tmp_path, capsys, obs_text, groups_text, flags, expected):
+    obs, groups = write_sequence(tmp_path)
+    if obs_text is not None:
+        obs.write_text(obs_text)
+    groups.write_text(groups_text)
+    assert main(["eval-groups", "--obsmat", str(obs), "--groups", str(groups), *flags]) == 2
+    err = capsys.readouterr().err
+    assert expected in err and err.count("\n") == 1

@@ -48,8 +48,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _positive(name: str, value: float) -> float:
-    if not (math.isfinite(value) and value > 0):
-        raise UserError(f"{name} must be a positive number of seconds, got {value}")
+    if not (math.isfinite(value) and 0 < value <= 3600.0):
+        raise UserError(f"{name} must be a number of seconds in (0, 3600], got {value}")
     return value
 
 

@@ -60,14 +60,19 @@ def run(args: argparse.Namespace) -> int:
         return 0
     path = Path(output)
     suffix = path.suffix.lower()
-    if suffix in ("", ".dot", ".gv"):
-        path.write_text(graph.to_string(), encoding="utf-8")
-    elif suffix in (".png", ".svg"):
-        if shutil.which("dot") is None:
-            raise UserError(f"writing {suffix} needs Graphviz's 'dot' program (apt install graphviz); "
-                            f"write a .dot file instead")
-        (graph.write_png if suffix == ".png" else graph.write_svg)(str(path))
-    else:
+    if suffix not in ("", ".dot", ".gv", ".png", ".svg"):
         raise UserError(f"unknown output format '{suffix}' for {path}: use .dot, .png or .svg")
+    if not path.parent.is_dir():
+        raise UserError(f"cannot write {path}: folder {path.parent} does not exist")
+    try:
+        if suffix in ("", ".dot", ".gv"):
+            path.write_text(graph.to_string(), encoding="utf-8")
+        else:
+            if shutil.which("dot") is None:
+                raise UserError(f"writing {suffix} needs Graphviz's 'dot' program (apt install graphviz); "
+                                f"write a .dot file instead")
+            (graph.write_png if suffix == ".png" else graph.write_svg)(str(path))
+    except OSError as exc:
+        raise UserError(f"cannot write {path}: {exc.strerror or exc}") from None
     print(f"wrote {path}")
     return 0

@@ -12,6 +12,7 @@ Frames are annotated at 2.5 Hz; the frame number steps by a sequence-specific co
 
 from __future__ import annotations
 
+import math
 from collections import Counter
 from dataclasses import dataclass
 from pathlib import Path
@@ -48,6 +49,8 @@ class Obsmat:
         return sorted({int(i) for i in self.ids})
 
 
+_MAX_INDEX = 2**31  # frames and person IDs are integers; beyond this a file is corrupt, not big
+
 def read_obsmat(path: str | Path) -> Obsmat:
     """Parse ``obsmat.txt``; raise :class:`UserError` naming the file and line of any bad row."""
     p = Path(path)
@@ -71,6 +74,9 @@ def read_obsmat(path: str | Path) -> Obsmat:
         if not all(np.isfinite(vals)):
             raise UserError(f"{p}:{lineno}: non-finite value")
         frame, pid = vals[0], vals[1]
+        if not (0 <= frame < _MAX_INDEX and 0 <= pid < _MAX_INDEX):
+            raise UserError(f"{p}:{lineno}: frame and id must be integers in 0..{_MAX_INDEX - 1}, "
+                            f"got {fields[0]} {fields[1]}")
         if frame != int(frame) or pid != int(pid):
             raise UserError(f"{p}:{lineno}: frame and id must be integers, got {fields[0]} {fields[1]}")
         rows.append((int(frame), int(pid), vals[2], vals[4], vals[5], vals[7]))
@@ -143,8 +149,8 @@ def read_groups(path: str | Path, known_ids: set[int] | None = None) -> list[fro
             vals = [float(f) for f in fields]
         except ValueError as exc:
             raise UserError(f"{p}:{lineno}: IDs must be integers ({exc})") from exc
-        if any(v != int(v) for v in vals):
-            raise UserError(f"{p}:{lineno}: IDs must be integers, got {line.strip()!r}")
+        if not all(math.isfinite(v) and 0 <= v < _MAX_INDEX for v in vals) or any(v != int(v) for v in vals):
+            raise UserError(f"{p}:{lineno}: IDs must be integers in 0..{_MAX_INDEX - 1}, got {line.strip()!r}")
         line_ids = sorted({int(v) for v in vals})
         if known_ids is not None:
             unknown = [i for i in line_ids if i not in known_ids]
