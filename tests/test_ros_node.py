@@ -78,3 +78,16 @@ def test_node_ticks_tree_and_publishes_cmd_vel_and_diagnostics(write_yaml):
         except subprocess.TimeoutExpired:
             proc.kill()
     assert proc.returncode == 0, proc.stdout.read()
+
+
+@pytest.mark.parametrize(("param", "expected"), [
+    ("rate_hz:=abc", "error: ROS parameter: Trying to set parameter 'rate_hz' to 'abc'"),
+    ("rate_hz:=0.0", "error: rate_hz must be a positive number, got 0.0"),
+    ("tree:=no_such_tree", "error: no tree file 'no_such_tree'"),
+])
+def test_bad_parameters_are_one_line_errors(param, expected):
+    env = {**os.environ, "ROS_DOMAIN_ID": str(150 + os.getpid() % 50), "ROS_LOCALHOST_ONLY": "1"}
+    out = subprocess.run([str(BIN / "companion"), "--duration-s", "1", "--ros-args", "-p", param], env=env,
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 2
+    assert out.stderr.startswith(expected) and "Traceback" not in out.stderr

@@ -160,6 +160,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     args = _parse_args(argv)
     import rclpy
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+    from rclpy.exceptions import ParameterException
     from rclpy.executors import SingleThreadedExecutor
 
     from bt_companion.errors import UserError
@@ -210,6 +211,9 @@ def main(argv: Sequence[str] | None = None) -> int:
             io.command(VelocityCommand.zero())
     except UserError as exc:
         print(f"error: {exc}", file=sys.stderr)
+        return 2
+    except ParameterException as exc:  # e.g. -p rate_hz:=abc
+        print(f"error: ROS parameter: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         return 0

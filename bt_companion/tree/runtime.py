@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import contextlib
 import logging
+import math
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -23,6 +24,7 @@ import py_trees
 from py_trees.behaviour import Behaviour
 from py_trees.common import Status
 
+from bt_companion.errors import ConfigError
 from bt_companion.tree.context import Context
 from bt_companion.tree.loader import LoadedTree
 
@@ -45,8 +47,8 @@ class Runtime:
 
     def __init__(self, *, tree: LoadedTree | Behaviour, context: Context, rate_hz: float = 10.0,
                  timer: Callable[[], float] = time.perf_counter) -> None:
-        if not rate_hz > 0:
-            raise ValueError(f"rate_hz must be > 0, got {rate_hz}")
+        if not (math.isfinite(rate_hz) and rate_hz > 0):
+            raise ConfigError(f"rate_hz must be a positive number, got {rate_hz}")
         self.root: Behaviour = tree.root if isinstance(tree, LoadedTree) else tree
         self.tree = tree if isinstance(tree, LoadedTree) else None
         self.context = context
