@@ -41,7 +41,7 @@ trees:
 def test_node_ticks_tree_and_publishes_cmd_vel_and_diagnostics(write_yaml):
     tree = write_yaml("node_tree.yaml", TREE)
     domain = str(100 + os.getpid() % 100)
-    env = {**os.environ, "ROS_DOMAIN_ID": domain, "ROS_LOCALHOST_ONLY": "1"}
+    env = {**os.environ, "ROS_DOMAIN_ID": domain, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     proc = subprocess.Popen([str(BIN / "companion"), "--duration-s", "8", "--ros-args", "-p", f"tree:={tree}",
                              "-p", "rate_hz:=10.0"], env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True)
@@ -86,7 +86,7 @@ def test_node_ticks_tree_and_publishes_cmd_vel_and_diagnostics(write_yaml):
     ("tree:=no_such_tree", "error: no tree file 'no_such_tree'"),
 ])
 def test_bad_parameters_are_one_line_errors(param, expected):
-    env = {**os.environ, "ROS_DOMAIN_ID": str(150 + os.getpid() % 50), "ROS_LOCALHOST_ONLY": "1"}
+    env = {**os.environ, "ROS_DOMAIN_ID": str(150 + os.getpid() % 50), "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     out = subprocess.run([str(BIN / "companion"), "--duration-s", "1", "--ros-args", "-p", param], env=env,
                          capture_output=True, text=True, timeout=60)
     assert out.returncode == 2
