@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from reasoning_helpers import walking_track
 
 from bt_companion.model import Group, RobotState, Scene
@@ -131,3 +132,22 @@ def test_moves_in_steps_while_the_previous_slot_is_fine():
     step = np.hypot(ans.cell.x - prev.x, ans.cell.y - prev.y)
     assert 0.0 < step <= 1.0 + 1e-9
     assert local(space, ans.cell)[0] > local(space, prev)[0]  # towards abreast
+
+
+@pytest.mark.parametrize("value", ["x", float("nan"), float("inf"), True, None])
+def test_bad_geometric_params_are_config_errors(value):
+    from bt_companion.errors import ConfigError
+    from bt_companion.reasoning.geometric import GeometricReasoner
+
+    with pytest.raises(ConfigError, match="parameter 'front_margin_m' must be a finite number"):
+        GeometricReasoner(front_margin_m=value)
+
+
+def test_image_px_checked():
+    from bt_companion.errors import ConfigError
+    from bt_companion.reasoning import profiles
+
+    config = {"reasoners": {"v": {"backend": "openai", "base_url": "http://127.0.0.1:9/v1", "model": "m",
+                                  "image_px": "abc"}}}
+    with pytest.raises(ConfigError, match=r"image_px must be an integer in 64\.\.4096"):
+        profiles.build_reasoner(profiles.resolve_profile(config, "v"))

@@ -122,6 +122,29 @@ class CellParams:
     moving_speed_mps: float = 0.2
 
 
+def _checked_param(key: str, value: Any, default: Any) -> Any:
+    """``value`` in the type of the parameter's default; finite numbers only (a profile is user input)."""
+    def number(v: Any) -> float:
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise ConfigError(f"geometric reasoner: parameter '{key}' must be a finite number, got {v!r}")
+        return v
+    if isinstance(default, bool):
+        if not isinstance(value, bool):
+            raise ConfigError(f"geometric reasoner: parameter '{key}' must be true or false, got {value!r}")
+        return value
+    if isinstance(default, int):
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise ConfigError(f"geometric reasoner: parameter '{key}' must be an integer, got {value!r}")
+        return value
+    if isinstance(default, float):
+        return float(number(value))
+    if isinstance(default, tuple):
+        if not isinstance(value, (list, tuple)):
+            raise ConfigError(f"geometric reasoner: parameter '{key}' must be a list, got {value!r}")
+        return tuple(number(v) if isinstance(d, (int, float)) else v for v, d in zip(value, default, strict=False))
+    return value
+
+
 def _params_from_kwargs(kwargs: dict[str, Any]) -> tuple[PartitionParams, CompanionParams, CellParams]:
     """Flat keyword options (a profile's ``params:``) dispatched to the three parameter sets."""
     groups: list[Any] = [ETH_PARTITION, CompanionParams(), CellParams()]
@@ -132,8 +155,10 @@ def _params_from_kwargs(kwargs: dict[str, Any]) -> tuple[PartitionParams, Compan
         if not hits:
             allowed = sorted(set().union(*names))
             raise ConfigError(f"geometric reasoner: unknown parameter '{key}' (allowed: {allowed})")
+        default = getattr(groups[hits[0]], key)
+        per_value = _checked_param(key, value, default)
         for k in hits:
-            per[k][key] = tuple(value) if isinstance(getattr(groups[k], key), tuple) else value
+            per[k][key] = per_value
     try:
         return tuple(replace(g, **p) for g, p in zip(groups, per, strict=True))  # type: ignore[return-value]
     except (TypeError, ValueError) as exc:

@@ -262,7 +262,10 @@ def build_reasoner(profile: ReasonerProfile) -> Any:
         return GeometricReasoner(**dict(opts.get("params", {})))
     from bt_companion.reasoning.vlm import VlmReasoner
 
-    image_px = int(opts.pop("image_px", 768))
+    image_px = opts.pop("image_px", 768)
+    if isinstance(image_px, bool) or not isinstance(image_px, int) or not 64 <= image_px <= 4096:
+        raise ConfigError(f"reasoner profile '{profile.name}': image_px must be an integer in 64..4096, "
+                          f"got {type(image_px).__name__}")
     if profile.backend == "openai":
         from bt_companion.reasoning.openai_backend import OpenAIBackend
 
