@@ -22,7 +22,13 @@ what those mean. Here each is a rule (see :class:`Criteria` for the numbers):
    last ``change_grace_s``.
 
 The checker reads the true state (positions, velocities) rather than the reasoner's
-inputs, and none of its thresholds is a parameter of the geometric reasoner.
+inputs, and its thresholds are its own objects (:class:`Criteria`), not read from the
+reasoner. But criterion 3's rules are the geometric reasoner's hard constraints too
+("between members", "ahead of the group", its corridor margin of 0.5 m), with the
+reasoner's versions stricter, so the geometric backend meets them largely by
+construction: its 100 % says the reasoner obeys the rules it was written with, and the
+checker is the independent yardstick for VLM backends, which were not. Random safe cells
+score about 43 % and a fixed beside-the-group cell about 70 %, so the rules do discriminate.
 
 Scenes are generated, not recorded: a group of 2-7 walks (abreast, in two rows, or a
 line), with 5-12 people in all; a third of the scenes have a member leaving, a third a
