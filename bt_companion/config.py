@@ -10,8 +10,11 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-from bt_companion.errors import UserError
-from bt_companion.yamlsrc import YamlSourceError, load_yaml
+from bt_companion.errors import UserError, did_you_mean
+from bt_companion.yamlsrc import YamlSourceError, line_of, load_yaml
+
+#: Top-level sections. A typo (``reasoner:``) would otherwise silently run offline.
+SECTIONS = ("reasoners", "control", "plugins")
 
 
 def load_run_config(path: str | Path | None) -> dict[str, Any]:
@@ -26,6 +29,10 @@ def load_run_config(path: str | Path | None) -> dict[str, Any]:
         return {}
     if not isinstance(data, dict):
         raise UserError(f"{path}: a run configuration must be a mapping (e.g. with 'reasoners:')")
+    for key in data:
+        if key not in SECTIONS:
+            raise UserError(f"{path}:{line_of(data, key)}: unknown section '{key}'{did_you_mean(str(key), SECTIONS)}; "
+                            f"sections: {', '.join(SECTIONS)} (a plugin's own settings go under 'plugins:')")
     return _plain(data)
 
 

@@ -2,6 +2,9 @@
 
 from __future__ import annotations
 
+import difflib
+from collections.abc import Iterable
+
 
 class UserError(Exception):
     """Bad input from a user (a file, a flag, a config value); the message says what and where.
@@ -12,3 +15,9 @@ class UserError(Exception):
 
 class ConfigError(UserError):
     """A run configuration value (reasoner profile, parameter) is missing or invalid."""
+
+
+def did_you_mean(word: str, candidates: Iterable[str]) -> str:
+    """A ``" (did you mean 'x'?)"`` suffix for the closest candidate, or ``""``."""
+    close = difflib.get_close_matches(word, sorted(candidates), n=1, cutoff=0.6)
+    return f" (did you mean '{close[0]}'?)" if close else ""

@@ -23,3 +23,11 @@ def test_errors_name_file_and_line(write_yaml):
         load_run_config(write_yaml("list.yaml", "- a\n- b\n"))
     with pytest.raises(UserError, match="cannot read file"):
         load_run_config("/nonexistent/run.yaml")
+
+
+def test_unknown_section_is_refused_with_a_suggestion(write_yaml):
+    path = write_yaml("typo.yaml", "reasoner:\n  vlm: {backend: geometric}\n")
+    with pytest.raises(UserError, match=r"typo.yaml:1: unknown section 'reasoner' \(did you mean 'reasoners'\?\)"):
+        load_run_config(path)
+    plugin = load_run_config(write_yaml("ok.yaml", "plugins: {my_pkg: {gain: 2}}\n"))
+    assert plugin == {"plugins": {"my_pkg": {"gain": 2}}}

@@ -16,7 +16,6 @@ Lifecycle (py_trees' own, plus a context):
 
 from __future__ import annotations
 
-import difflib
 import math
 from dataclasses import dataclass
 from types import SimpleNamespace
@@ -25,6 +24,7 @@ from typing import Any, ClassVar
 import py_trees
 from py_trees.ports import BehaviourWithPorts, PortInformation
 
+from bt_companion.errors import did_you_mean
 from bt_companion.tree.context import Context
 
 
@@ -124,12 +124,6 @@ def convert_port_literal(value: Any, target: Any) -> Any:
         name = getattr(target, "__name__", str(target))
         raise ValueError(f"expects {name}, got {type(value).__name__} {value!r}")
     return converted
-
-
-def did_you_mean(word: str, candidates: list[str] | tuple[str, ...] | set[str]) -> str:
-    """A ``" (did you mean 'x'?)"`` suffix for the closest candidate, or ``""``."""
-    close = difflib.get_close_matches(word, sorted(candidates), n=1, cutoff=0.6)
-    return f" (did you mean '{close[0]}'?)" if close else ""
 
 
 class Skill(BehaviourWithPorts):
