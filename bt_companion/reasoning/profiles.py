@@ -209,7 +209,8 @@ def resolve_profile(config: Mapping[str, Any] | None, name: str) -> ReasonerProf
     profile = reasoners[name]
     where = f"config reasoners.{name}"
     if not isinstance(profile, Mapping):
-        raise ConfigError(f"{where}: must be a mapping, got {profile!r}")
+        # The type, not the value: a key pasted here by mistake must not reach a log.
+        raise ConfigError(f"{where}: must be a mapping, got {type(profile).__name__}")
     backend = profile.get("backend")
     if backend not in BACKENDS:
         raise ConfigError(f"{where}: backend must be one of {list(BACKENDS)}, got {backend!r}")
