@@ -50,8 +50,8 @@ class TrackWithMPPICBF(Skill):
                                        description="why the robot was stopped; empty while tracking"),
     }
     PARAMETERS = {
-        "samples": Param(int, default=1000, minimum=2, description="MPPI samples K"),
-        "horizon": Param(int, default=30, minimum=1, description="MPPI horizon T (steps)"),
+        "samples": Param(int, default=1000, minimum=2, maximum=65536, description="MPPI samples K"),
+        "horizon": Param(int, default=30, minimum=1, maximum=500, description="MPPI horizon T (steps)"),
         "dt": Param(float, default=0.1, minimum=0.01, description="MPPI step (s); match the tick period"),
         "temperature": Param(float, default=5.0, minimum=1e-6, description="MPPI temperature lambda"),
         "w_x": Param(float, default=50.0, minimum=0.0, description="tracking weight along the goal's x"),
