@@ -12,9 +12,13 @@ import pytest
 
 from bt_companion.cli import main
 
-# The ETH/UCY sequences live beside the project (../shared/datasets), or where the env var says.
-DATA = Path(os.environ.get("BT_COMPANION_ETH_DIR",
-                           Path(__file__).resolve().parents[2] / "shared" / "datasets" / "eth_ewap"))
+# The ETH/UCY sequences: where BT_COMPANION_ETH_DIR says, else beside the project (../shared),
+# else the workplace's shared folder; the tests that need them skip when none has them.
+_CANDIDATES = [Path(p) for p in (os.environ.get("BT_COMPANION_ETH_DIR"),) if p] + [
+    Path(__file__).resolve().parents[2] / "shared" / "datasets" / "eth_ewap",
+    Path("/work/shared/datasets/eth_ewap"),
+]
+DATA = next((c for c in _CANDIDATES if (c / "seq_eth" / "obsmat.txt").exists()), _CANDIDATES[0])
 
 
 def write_sequence(tmp_path: Path) -> tuple[Path, Path]:
