@@ -1,0 +1,75 @@
+"""``bt-companion bench``: run methods (trees) x scenarios x seeds; write results.csv, a table and a plot.
+
+The table is the paper's layout (SR % / CR % / CD mean ± std per method and scenario), in
+``results.md``; ``success.png`` draws the success rates. Episodes run one after another in
+this process (the py_trees blackboard is process-global).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from bt_companion.config import load_run_config
+from bt_companion.errors import UserError
+
+PAPER_SCENARIOS = ("s1_baseline", "s2_obstacles", "s3_member_leaves", "s4_member_joins", "s5_formation_change")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("bench", help="methods x scenarios x seeds -> results.csv, results.md, success.png")
+    parser.add_argument("--trees", nargs="+", default=["companion", "companion_fixed_cell", "follow_nearest"],
+                        metavar="TREE", help="methods: tree files or installed tree names")
+    parser.add_argument("--scenarios", nargs="+", default=list(PAPER_SCENARIOS), metavar="NAME|FILE",
+                        help="scenarios (default: the paper's s1-s5)")
+    parser.add_argument("--seeds", type=int, default=20, metavar="N", help="seeds 0..N-1 per cell (default 20)")
+    parser.add_argument("--perception", choices=("lidar", "oracle"), default="oracle")
+    parser.add_argument("--config", metavar="FILE", help="run configuration YAML (reasoner profiles)")
+    parser.add_argument("-o", "--out", required=True, metavar="DIR",
+                        help="folder for results.csv, results.md, success.png")
+    parser.add_argument("--json", action="store_true", help="also print the aggregated table as JSON")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from bt_companion.sim.bench import aggregate, markdown_table, plot_success, write_csv
+    from bt_companion.sim.runner import run_episode
+    from bt_companion.sim.scenario import load_scenario
+    from bt_companion.tree.loader import load_tree
+
+    if not 1 <= args.seeds <= 1000:
+        raise UserError(f"--seeds must be in 1..1000, got {args.seeds}")
+    out = Path(args.out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"cannot create {out}: {exc.strerror or exc}") from None
+    config = load_run_config(args.config)
+    scenarios = [load_scenario(s) for s in args.scenarios]  # every input checked before any episode runs
+    methods = [load_tree(t).name for t in args.trees]
+    if len(set(methods)) != len(methods):
+        raise UserError(f"two trees share a main tree name: {methods}; rename one")
+    results = []
+    total = len(methods) * len(scenarios) * args.seeds
+    for tree, method in zip(args.trees, methods, strict=True):
+        for scenario, scenario_arg in zip(scenarios, args.scenarios, strict=True):
+            for seed in range(args.seeds):
+                r = run_episode(scenario_arg, tree, seed, args.perception, config=config)
+                r["method"] = method
+                results.append(r)
+                print(f"[{len(results)}/{total}] {method} {scenario.name} seed {seed}: "
+                      f"success {r['success']} collision {r['collision']} CD {r['comfortable_distance_m']}",
+                      file=sys.stderr)
+    stats = aggregate(results)
+    names = [s.name for s in scenarios]
+    table = markdown_table(stats, methods, names)
+    write_csv(out / "results.csv", results)
+    header = f"perception: {args.perception}, seeds: {args.seeds}"
+    (out / "results.md").write_text(f"{header}\n\n{table}\n", encoding="utf-8")
+    plot_success(out / "success.png", stats, methods, names)
+    print(table)
+    if args.json:
+        print(json.dumps({f"{m}/{s}": vars(c) for (m, s), c in stats.items()}, indent=2))
+    return 0
