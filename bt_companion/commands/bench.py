@@ -10,8 +10,8 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from pathlib import Path
 
+from bt_companion.commands import output_dir
 from bt_companion.config import load_run_config
 from bt_companion.errors import UserError
 
@@ -41,11 +41,7 @@ def run(args: argparse.Namespace) -> int:
 
     if not 1 <= args.seeds <= 1000:
         raise UserError(f"--seeds must be in 1..1000, got {args.seeds}")
-    out = Path(args.out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UserError(f"cannot create {out}: {exc.strerror or exc}") from None
+    out = output_dir(args.out)
     config = load_run_config(args.config)
     scenarios = [load_scenario(s) for s in args.scenarios]  # every input checked before any episode runs
     methods = [load_tree(t).name for t in args.trees]

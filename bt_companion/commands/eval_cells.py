@@ -50,9 +50,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
-def _load_config(path: str | None) -> dict[str, Any]:
-    return load_run_config(path)
-
 
 def _reasoner(profile_name: str, config: dict[str, Any]) -> tuple[Any, str]:
     from bt_companion.reasoning.profiles import build_reasoner, resolve_profile
@@ -68,7 +65,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--every-s must be between 0.1 and 9 seconds, got {args.every_s}")
     if args.failures < 0:
         raise UserError(f"--failures must not be negative, got {args.failures}")
-    reasoner, backend = _reasoner(args.reasoner, _load_config(args.config))
+    reasoner, backend = _reasoner(args.reasoner, load_run_config(args.config))
     records: list[AnswerRecord] = []
     for k in range(args.scenes):
         records.extend(run_scene(generate_scene(k, seed=args.seed), reasoner.select_cell, seed=args.seed,

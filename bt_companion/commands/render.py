@@ -26,6 +26,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
+from bt_companion.commands import output_dir
 from bt_companion.errors import UserError
 from bt_companion.model import Group, Scene, VelocityCommand
 
@@ -87,11 +88,7 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--t must be within the scenario's 0..{scenario.duration_s:g} s, got {args.t}")
     if not 128 <= args.size <= 4096:
         raise UserError(f"--size must be in 128..4096 pixels, got {args.size}")
-    out = Path(args.out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise UserError(f"cannot create output directory {out}: {exc.strerror or exc}") from None
+    out = output_dir(args.out)
 
     with Simulation(scenario, args.seed, SimConfig(perception="oracle")) as sim:
         trail: list[tuple[float, float, float]] = []

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import json
-from typing import Any
 
 from bt_companion.config import load_run_config
 from bt_companion.errors import UserError
@@ -32,9 +31,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
-def _load_config(path: str | None) -> dict[str, Any]:
-    return load_run_config(path)
-
 
 def run(args: argparse.Namespace) -> int:
     from bt_companion.sim.lidar import LidarConfig
@@ -45,7 +41,7 @@ def run(args: argparse.Namespace) -> int:
     if not 0.5 <= args.rate_hz <= 100:
         raise UserError(f"--rate-hz must be in 0.5..100, got {args.rate_hz}")
     result = run_episode(args.scenario, args.tree, args.seed, args.perception, rate_hz=args.rate_hz,
-                         lidar=LidarConfig(points=args.lidar_points), config=_load_config(args.config),
+                         lidar=LidarConfig(points=args.lidar_points), config=load_run_config(args.config),
                          record_dir=args.record)
     if args.json:
         print(json.dumps(result))

@@ -112,12 +112,6 @@ def _parse_args(argv: Sequence[str]) -> argparse.Namespace:
     return parser.parse_args(own)
 
 
-def _load_config(path: str) -> dict[str, Any]:
-    from bt_companion.config import load_run_config
-
-    return load_run_config(path)
-
-
 def fallback_in_force(reasoner_stats: Any, cell_source: Any) -> str:
     """What an operator must know: which questions run on a fallback now, and why.
 
@@ -163,6 +157,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from rclpy.exceptions import ParameterException
     from rclpy.executors import SingleThreadedExecutor
 
+    from bt_companion.config import load_run_config
     from bt_companion.errors import UserError
     from bt_companion.tree import Context, Runtime, load_tree
 
@@ -177,7 +172,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         }
         extrinsic = SensorExtrinsic(*(float(node.declare_parameter(f"sensor_{k}", d).value)
                                       for k, d in (("x", 0.0), ("y", 0.0), ("z", 0.4), ("yaw", 0.0))))
-        config = _alias_vlm_profile(_load_config(params["config"]), params["reasoner"], params["config"])
+        config = _alias_vlm_profile(load_run_config(params["config"]), params["reasoner"], params["config"])
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         tree = load_tree(params["tree"])
