@@ -59,12 +59,23 @@ def test_driving_into_a_person_is_repaired_to_the_nearest_safe_command():
     assert np.linalg.norm(res.command[:2] - nominal[:2]) <= best + 1e-9
 
 
-def test_no_admissible_command_brakes_and_says_so():
+def test_no_admissible_command_violates_least_and_says_so():
     box = (np.array([0.9, -0.05, -1.5]), np.array([1.1, 0.05, 1.5]))  # fast and cannot turn away
     res = shield(np.array([1.0, 0.0, 0.0]), box, (0.0, 0.0, 0.0),
                  np.array([[1.05, 0.0]]), np.array([[0.95, 0.0]]), DT, R, GAMMA)
     assert not res.feasible and res.active
-    np.testing.assert_allclose(res.command, [0.9, 0.0, 0.0])  # the admissible command nearest to rest
+    brake = shield(np.array([0.9, 0.0, 0.0]), (np.array([0.9, 0.0, -1.5]), np.array([0.9, 0.0, 1.5])),
+                   (0.0, 0.0, 0.0), np.array([[1.05, 0.0]]), np.array([[0.95, 0.0]]), DT, R, GAMMA)
+    assert res.min_margin >= brake.min_margin  # never worse than the admissible command nearest to rest
+    assert np.all(res.command >= box[0] - 1e-12) and np.all(res.command <= box[1] + 1e-12)
+
+
+def test_a_person_walking_at_a_standing_robot_is_evaded_not_waited_for():
+    box = (np.array([-0.2, -0.2, -0.3]), np.array([0.2, 0.2, 0.3]))  # nearly stopped
+    person0, person1 = np.array([[0.0, -1.0]]), np.array([[0.0, -0.86]])  # 1.4 m/s straight at us
+    res = shield(np.zeros(3), box, (0.0, 0.0, 0.0), person0, person1, DT, R, GAMMA)
+    assert not res.feasible
+    assert res.command[1] > 0.1  # steps away (+y) instead of standing in the way
 
 
 def test_costmap_blocks_a_candidate_when_another_is_safe():

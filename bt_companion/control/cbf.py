@@ -121,8 +121,8 @@ def shield(
     are (P, 2) positions now and one step ahead. When a costmap is given, candidates whose
     next position is blocked are dropped if any unblocked one satisfies the condition
     (people first, because the CBF is the hard guarantee and the costmap a cost). When no
-    admissible command satisfies the condition, the result brakes: the admissible command
-    nearest to standing still, reported ``feasible=False``.
+    admissible command satisfies the condition, the result is the admissible command that
+    violates it least (braking when nothing does better), reported ``feasible=False``.
     """
     nominal = np.asarray(nominal, dtype=float)
     lo, hi = (np.asarray(b, dtype=float) for b in box)
@@ -196,9 +196,25 @@ def shield(
         if (ok & free).any():
             ok &= free
     if not ok.any():
+        # No admissible command keeps the condition. Standing still is not always the safe
+        # choice (a person may be walking at the robot), so take the admissible command that
+        # violates it least (largest worst-case margin), over the candidates and a grid of the
+        # box; brake only when that is as good as anything else.
+        gx, gy = np.meshgrid(np.linspace(lo2[0], hi2[0], 9), np.linspace(lo2[1], hi2[1], 9))
+        escape = np.vstack([u, np.stack([gx.ravel(), gy.ravel()], axis=1)])
+        m_escape = margins(escape).min(axis=1)
+        if costmap is not None:
+            free = ~costmap.blocked(p0[None, :] + dt * (escape @ rot.T), tau)
+            if free.any():
+                m_escape = np.where(free, m_escape, -np.inf)
         brake = np.clip(np.zeros(3), lo, hi)
-        m_brake = margins(brake[None, :2])[0]
-        return ShieldResult(brake, True, False, worst(m_brake))
+        m_brake = float(margins(brake[None, :2])[0].min()) if people0.size else math.inf
+        k = int(np.argmax(m_escape))
+        if m_escape[k] <= m_brake + 1e-9:
+            return ShieldResult(brake, True, False, m_brake)
+        out = brake.copy()
+        out[:2] = escape[k]
+        return ShieldResult(out, True, False, float(m_escape[k]))
     u_ok, m_ok = u[ok], m[ok]
     best = int(np.argmin(np.sum((u_ok - u_nom[None, :]) ** 2, axis=1)))
     out = nominal.copy()
