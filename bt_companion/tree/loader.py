@@ -26,7 +26,7 @@ from py_trees.behaviour import Behaviour
 from bt_companion.errors import UserError
 from bt_companion.tree.builtins import BUILTINS, RESERVED, SUBTREE, NodeKind
 from bt_companion.tree.registry import RegistryError, SkillRegistry
-from bt_companion.tree.skill import ParamError, Skill, convert_port_literal, did_you_mean
+from bt_companion.tree.skill import ParamError, Skill, convert_params, convert_port_literal, did_you_mean
 from bt_companion.yamlsrc import YamlList, YamlMap, YamlSourceError, line_of, load_yaml
 
 FORMAT = "bt_companion/1"
@@ -258,17 +258,11 @@ class TreeLoader:
                        parents: list[str], here: list[str]) -> Behaviour:
         structure = {"children": ("children",), "child": ("child",), "guard": ("condition", "child")}[kind.arity]
         self._check_keys(raw, (*_COMMON_NODE_KEYS, *structure, *kind.params), scope, here)
-        params: dict[str, Any] = {}
-        for key, spec in kind.params.items():
-            try:
-                if key in raw:
-                    params[key] = spec.convert(key, raw[key])
-                elif spec.required:
-                    raise ParamError(f"missing required parameter '{key}' ({spec.description})")
-                else:
-                    params[key] = spec.default
-            except ParamError as exc:
-                raise self._err(scope, line_of(raw, key), here, str(exc)) from None
+        try:
+            params = convert_params(kind.params, {k: raw[k] for k in kind.params if k in raw})
+        except ParamError as exc:
+            raise self._err(scope, line_of(raw, exc.key, line_of(raw, default=0)),
+                            here, str(exc)) from None
         if kind.arity == "children":
             children_raw = raw.get("children")
             if not isinstance(children_raw, YamlList) or not children_raw:
@@ -313,8 +307,7 @@ class TreeLoader:
         try:
             cls.validate_params(dict(params_raw))
         except ParamError as exc:
-            bad = next((k for k in params_raw if f"'{k}'" in str(exc)), None)
-            line = line_of(params_raw, bad) if bad is not None else line_of(raw, "params", raw.line)
+            line = line_of(params_raw, exc.key) if exc.key in params_raw else line_of(raw, "params", raw.line)
             raise self._err(scope, line, here, str(exc)) from None
         try:
             node = cls(name=label, **dict(params_raw))

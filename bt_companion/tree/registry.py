@@ -117,19 +117,7 @@ def describe_port(info: PortInformation) -> dict[str, Any]:
 
 
 def describe_param(spec: Param) -> dict[str, Any]:
-    out: dict[str, Any] = {"type": spec.type.__name__, "description": spec.description,
-                           "required": spec.required}
-    if not spec.required:
-        out["default"] = spec.default
-    if spec.choices is not None:
-        out["choices"] = list(spec.choices)
-    if spec.minimum is not None:
-        out["minimum"] = spec.minimum
-    if spec.maximum is not None:
-        out["maximum"] = spec.maximum
-    if spec.nullable:
-        out["nullable"] = True
-    return out
+    return spec.describe()
 
 
 def describe_skill(skill_id: str, cls: type[Skill], provider: SkillProvider) -> dict[str, Any]:

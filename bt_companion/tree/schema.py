@@ -17,18 +17,17 @@ _JSON_TYPES = {bool: "boolean", int: "integer", float: "number", str: "string", 
 _KEY_PATTERN = r"^\{(=|/?[A-Za-z_][A-Za-z0-9_]*(/[A-Za-z_][A-Za-z0-9_]*)*)\}$"
 
 
+_SCHEMA_KEYS = {"choices": "enum", "minimum": "minimum", "maximum": "maximum", "above": "exclusiveMinimum",
+                "default": "default", "description": "description"}
+
+
 def _param_schema(spec: Param) -> dict[str, Any]:
-    out: dict[str, Any] = {"type": _JSON_TYPES.get(spec.type, "string"), "description": spec.description}
+    """JSON schema of one parameter, mapped from the declaration ``Param.describe`` gives."""
+    described = spec.describe()
+    out: dict[str, Any] = {"type": _JSON_TYPES.get(spec.type, "string")}
+    out.update({_SCHEMA_KEYS[k]: v for k, v in described.items() if k in _SCHEMA_KEYS})
     if spec.nullable:
         out["type"] = [out["type"], "null"]
-    if spec.choices is not None:
-        out["enum"] = list(spec.choices)
-    if spec.minimum is not None:
-        out["minimum"] = spec.minimum
-    if spec.maximum is not None:
-        out["maximum"] = spec.maximum
-    if not spec.required:
-        out["default"] = spec.default
     return out
 
 

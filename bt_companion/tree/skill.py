@@ -25,6 +25,7 @@ import py_trees
 from py_trees.ports import BehaviourWithPorts, PortInformation
 
 from bt_companion.errors import did_you_mean
+from bt_companion.settings import DeclaredSetting, declared_settings
 from bt_companion.tree.context import Context
 
 
@@ -39,7 +40,14 @@ REQUIRED: Any = _Required()
 
 
 class ParamError(ValueError):
-    """A skill parameter is unknown, missing or of the wrong type; the message says which."""
+    """A skill parameter is unknown, missing or of the wrong type; the message says which.
+
+    ``key`` names the offending parameter when there is one, so the loader can give its line.
+    """
+
+    def __init__(self, message: str, key: Any = None) -> None:
+        super().__init__(message)
+        self.key = key
 
 
 @dataclass(frozen=True)
@@ -58,6 +66,21 @@ class Param:
     minimum: float | None = None
     maximum: float | None = None
     nullable: bool = False
+    above: float | None = None  # an open lower bound: the value must be > above
+
+    @classmethod
+    def from_setting(cls, decl: DeclaredSetting, **overrides: Any) -> Param:
+        """The Param for a declared config field (``bt_companion.settings``): one source."""
+        ptype = decl.base_type if decl.base_type in _PARAM_TYPES else None
+        if ptype is None:
+            raise TypeError(f"setting '{decl.name}' of type {decl.type} cannot be a tree parameter")
+        fields: dict[str, Any] = {
+            "type": ptype, "default": decl.default, "description": decl.info.description,
+            "choices": decl.info.choices, "minimum": decl.info.minimum, "maximum": decl.info.maximum,
+            "above": decl.info.above, "nullable": decl.nullable,
+        }
+        fields.update(overrides)
+        return cls(**fields)
 
     @property
     def required(self) -> bool:
@@ -81,6 +104,8 @@ class Param:
         if isinstance(converted, (int, float)) and not isinstance(converted, bool):
             if not math.isfinite(float(converted)):
                 raise ParamError(f"parameter '{name}' must be finite, got {value!r}")
+            if self.above is not None and not converted > self.above:
+                raise ParamError(f"parameter '{name}' must be > {self.above:g}, got {value!r}")
             if self.minimum is not None and converted < self.minimum:
                 raise ParamError(f"parameter '{name}' must be >= {self.minimum}, got {value!r}")
             if self.maximum is not None and converted > self.maximum:
@@ -88,7 +113,89 @@ class Param:
         return converted
 
 
+    def describe(self) -> dict[str, Any]:
+        """The declaration as plain data: what ``bt-companion skills`` prints and the schema maps."""
+        out: dict[str, Any] = {"type": self.type.__name__, "description": self.description,
+                               "required": self.required}
+        if not self.required:
+            out["default"] = self.default
+        for key in ("choices", "minimum", "maximum", "above"):
+            value = getattr(self, key)
+            if value is not None:
+                out[key] = list(value) if key == "choices" else value
+        if self.nullable:
+            out["nullable"] = True
+        return out
+
+
+_PARAM_TYPES = (bool, int, float, str, list, dict)
 _NO_CONVERSION: Any = object()
+
+
+def convert_params(declared: dict[str, Param], given: dict[str, Any]) -> dict[str, Any]:
+    """Check ``given`` against ``declared``; every parameter with defaults filled.
+
+    The one rule for skills and for built-in composites alike; a ParamError carries the
+    offending ``key`` so the loader can point at its line.
+    """
+    for key in given:
+        if key not in declared:
+            raise ParamError(f"unknown parameter '{key}'{did_you_mean(str(key), [str(k) for k in declared])}",
+                             key=key)
+    values: dict[str, Any] = {}
+    for key, spec in declared.items():
+        if key in given:
+            try:
+                values[key] = spec.convert(key, given[key])
+            except ParamError as exc:
+                raise ParamError(str(exc), key=key) from None
+        elif spec.required:
+            raise ParamError(f"missing required parameter '{key}' ({spec.description})")
+        else:
+            values[key] = spec.default
+    return values
+
+
+def params_from(
+    config_cls: type,
+    *,
+    only: tuple[str, ...] | None = None,
+    exclude: tuple[str, ...] = (),
+    prefix: str = "",
+    overrides: dict[str, dict[str, Any]] | None = None,
+) -> dict[str, Param]:
+    """A skill's Params for the declared fields of a core config class.
+
+    The name, default, range and description come from the field (``settings.setting``),
+    so they exist once; ``prefix`` namespaces them (``costmap_`` + ``size_m``), and
+    ``overrides`` changes a Param attribute where the skill means something else by it.
+    """
+    overrides = overrides or {}
+    out: dict[str, Param] = {}
+    for name, decl in declared_settings(config_cls).items():
+        if (only is not None and name not in only) or name in exclude:
+            continue
+        out[prefix + name] = Param.from_setting(decl, **overrides.get(name, {}))
+    missing = set(only or ()) - set(declared_settings(config_cls))
+    if missing:
+        raise TypeError(f"{config_cls.__name__} declares no settings {sorted(missing)}")
+    return out
+
+
+def config_from(config_cls: type, params: Any, *, prefix: str = "", **extra: Any) -> Any:
+    """Build ``config_cls`` from a skill's params (the fields ``params_from`` exposed) plus ``extra``.
+
+    A ValueError from the config's own checks is a ParamError naming the parameter's value.
+    """
+    values = dict(extra)
+    for name in declared_settings(config_cls):
+        key = prefix + name
+        if name not in values and hasattr(params, key):
+            values[name] = getattr(params, key)
+    try:
+        return config_cls(**values)
+    except ValueError as exc:
+        raise ParamError(str(exc)) from None
 
 
 def _convert_literal(value: Any, target: Any) -> Any:
@@ -140,19 +247,7 @@ class Skill(BehaviourWithPorts):
     @classmethod
     def validate_params(cls, given: dict[str, Any]) -> dict[str, Any]:
         """Check ``given`` against PARAMETERS; return every parameter with defaults filled."""
-        declared = cls.PARAMETERS
-        for key in given:
-            if key not in declared:
-                raise ParamError(f"unknown parameter '{key}'{did_you_mean(key, list(declared))}")
-        values: dict[str, Any] = {}
-        for key, spec in declared.items():
-            if key in given:
-                values[key] = spec.convert(key, given[key])
-            elif spec.required:
-                raise ParamError(f"missing required parameter '{key}' ({spec.description})")
-            else:
-                values[key] = spec.default
-        return values
+        return convert_params(cls.PARAMETERS, given)
 
     @classmethod
     def summary(cls) -> str:
@@ -200,4 +295,7 @@ class Skill(BehaviourWithPorts):
             return default
 
 
-__all__ = ["REQUIRED", "Param", "ParamError", "PortInformation", "Skill", "convert_port_literal", "did_you_mean"]
+__all__ = [
+    "REQUIRED", "Param", "ParamError", "PortInformation", "Skill", "config_from", "convert_params",
+    "convert_port_literal", "did_you_mean", "params_from",
+]
