@@ -19,8 +19,8 @@ from reasoning_helpers import walking_track
 from bt_companion.model import Cell, Group, RobotState, Scene
 from bt_companion.reasoning.base import CellAnswer, GroupAnswer
 from bt_companion.reasoning.profiles import ReasonerProfile
+from bt_companion.reasoning.questions import live_slot as _live_slot
 from bt_companion.reasoning.service import ReasonerService
-from bt_companion.skills.select_cell import _live_slot
 from bt_companion.space import build_space
 from bt_companion.tree.clock import ManualClock
 from bt_companion.tree.context import Context

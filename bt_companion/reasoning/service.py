@@ -17,7 +17,13 @@ from typing import Any
 
 from bt_companion.clock import Clock
 from bt_companion.errors import ConfigError
-from bt_companion.reasoning.profiles import ReasonerProfile, build_reasoner, resolve_profile
+from bt_companion.reasoning.profiles import (
+    FALLBACK_BACKEND,
+    ReasonerProfile,
+    build_reasoner,
+    fallback_profile,
+    resolve_profile,
+)
 from bt_companion.reasoning.worker import QuestionChannel
 
 log = logging.getLogger(__name__)
@@ -35,13 +41,14 @@ class ReasonerService:
             self.reasoner = reasoner if reasoner is not None else build_reasoner(profile)
         except TypeError as exc:  # a config value of the wrong kind reached a constructor
             raise ConfigError(f"config reasoners.{profile.name}: {exc}") from None
-        self.is_geometric = profile.backend == "geometric"
+        # The fallback is the geometric reasoner (DESIGN.md); a profile of that backend is its own.
+        self.is_geometric = profile.backend == FALLBACK_BACKEND
         if fallback is not None:
             self.fallback = fallback
         elif self.is_geometric:
             self.fallback = self.reasoner
         else:
-            self.fallback = build_reasoner(ReasonerProfile(name="fallback", backend="geometric"))
+            self.fallback = build_reasoner(fallback_profile())
         common = {
             "deadline_s": profile.deadline_s,
             "max_age_s": profile.max_age_s,
@@ -73,6 +80,11 @@ class ReasonerService:
     def fallback_is_distinct(self) -> bool:
         """False for a plain geometric profile: its "fallback" is the same reasoner, so not a fallback."""
         return not (self.is_geometric and self.profile.latency is None)
+
+    @property
+    def default_period_s(self) -> float:
+        """How often a question is re-asked when its skill sets no ``period_s``."""
+        return self.profile.period_s
 
     @property
     def label(self) -> str:

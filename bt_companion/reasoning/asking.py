@@ -1,0 +1,243 @@
+"""When to ask a reasoner, and which answer to use: the rules every reasoner question follows.
+
+A question (who is the group, which cell to walk in) goes to the profile's reasoner through a
+non-blocking :class:`~bt_companion.reasoning.worker.QuestionChannel`. Each tick the same steps
+run, in the manner of Nav2's ``BtActionNode`` (send the goal, poll for the result, fall back
+on failure), written once here so the rules are tested without py_trees:
+
+1. collect what arrived (``poll``);
+2. note reasons to ask again (``requery`` bumped, a change the question cares about);
+3. choose the answer in force: the reasoner's while fresh and still valid against the live
+   scene -> the geometric fallback (cached for ``fallback_period_s``) -> what the question
+   does when neither names one (hold the last group a while; fail so a FixedCell takes over);
+4. ask when the channel is free and the period is up or a trigger is pending, with the answer
+   in force *now* as the previous one (a reasoner with hysteresis must build on the newest
+   belief), and re-choose if an inline reasoner answered at once;
+5. record which source is in force (the service accumulates ``fallback_s``).
+
+A question subclass fills in only what differs: what it asks with, how a fresh answer is
+checked against the live scene, how the fallback answer becomes a value, and what happens
+when there is none. The concrete questions are in ``reasoning/questions.py``.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, ClassVar, Generic, Protocol, TypeVar
+
+from bt_companion.reasoning.worker import Delivered, QuestionChannel
+from bt_companion.settings import check_settings, setting
+
+T = TypeVar("T")  # the value a question yields: Group or Cell
+In = TypeVar("In")  # the per-tick inputs of a question
+K = TypeVar("K")
+V = TypeVar("V")
+
+PERIOD_EPS_S = 1e-9  # clocks that add 0.1 s steps drift by ~1e-15; "period is up" must hold at the period
+
+
+class ServiceLike(Protocol):
+    """What a question needs from a ``ReasonerService``: channels, the fallback, the bookkeeping."""
+
+    channels: dict[str, QuestionChannel[Any]]
+    fallback: Any
+
+    @property
+    def label(self) -> str: ...
+
+    @property
+    def fallback_is_distinct(self) -> bool: ...
+
+    @property
+    def default_period_s(self) -> float: ...
+
+    def note_source(self, question: str, source: str, fallback: bool) -> None: ...
+
+
+@dataclass(frozen=True)
+class AskConfig:
+    """The knobs every question shares (tree parameters of every reasoner skill)."""
+
+    period_s: float | None = setting(None, "re-ask this often (default: the profile's period_s)", minimum=0.0)
+    fallback_period_s: float = setting(0.5, "recompute the geometric fallback this often while in force",
+                                       minimum=0.0)
+
+    def __post_init__(self) -> None:
+        check_settings(self)
+
+
+@dataclass(frozen=True)
+class Rejected:
+    """Why an answer cannot be used this tick (it becomes part of the ``source`` text)."""
+
+    reason: str
+
+
+@dataclass(frozen=True)
+class Choice(Generic[T]):
+    """The answer in force this tick: the value (None: nobody can name one), its source, fallback or not."""
+
+    value: T | None
+    source: str
+    fallback: bool
+
+
+class AskSchedule:
+    """Ask on a period, and as soon as the channel is free after a trigger.
+
+    A trigger that comes while a request is in flight is remembered and asked when the
+    channel is free, with the newest scene and the answer in force *then*: a request queued
+    earlier would carry a stale previous answer.
+    """
+
+    def __init__(self, period_s: float | None) -> None:
+        self.period_s = period_s
+        self.last_ask: float | None = None
+        self.wanted = False
+
+    def trigger(self) -> None:
+        self.wanted = True
+
+    def due(self, now: float, default_period_s: float, busy: bool) -> bool:
+        if busy:
+            return False
+        period = self.period_s if self.period_s is not None else default_period_s
+        period_up = self.last_ask is None or now - self.last_ask >= period - PERIOD_EPS_S
+        return period_up or self.wanted
+
+    def asked(self, now: float) -> None:
+        self.last_ask = now
+        self.wanted = False
+
+
+class TimedCache(Generic[K, V]):
+    """One value kept for ``period_s`` under a key; a new key, the period or ``valid`` refreshes it.
+
+    Why: the geometric fallback costs a few ms; recomputing it every tick while it is in
+    force would make a tick on fallback dearer than an offline tick, which asks on a period.
+    """
+
+    def __init__(self, period_s: float) -> None:
+        self.period_s = period_s
+        self._entry: tuple[float, K, V] | None = None
+
+    def get(self, key: K, now: float, make: Callable[[], V], valid: Callable[[V], bool] = lambda _v: True) -> V:
+        entry = self._entry
+        if entry is not None and entry[1] == key and now - entry[0] < self.period_s - PERIOD_EPS_S \
+                and valid(entry[2]):
+            return entry[2]
+        value = make()
+        self._entry = (now, key, value)
+        return value
+
+
+def why_no_answer(channel: QuestionChannel[Any]) -> str:
+    """Why the channel has no fresh answer: the last error's kind, stale, or none yet."""
+    if channel.last_error:
+        return channel.last_error.split(":")[0]
+    return "answer stale" if channel.latest is not None else "no answer yet"
+
+
+class Question(ABC, Generic[In, T]):
+    """The rules for one question (see the module docstring); a subclass per question."""
+
+    name: ClassVar[str]  # the service's channel: "group" or "cell"
+
+    def __init__(self, config: AskConfig) -> None:
+        self.config = config
+        self.schedule = AskSchedule(config.period_s)
+        self.fallback_cache: TimedCache[Any, Any] = TimedCache(config.fallback_period_s)
+        self.previous: T | None = None  # the last value in force
+        self._last_requery = 0
+
+    # -- the steps, written once ----------------------------------------------------------
+    def step(self, service: ServiceLike, tick: In, requery: int, now: float) -> Choice[T]:
+        """One tick of the question: poll, note triggers, choose, maybe ask, record the source."""
+        channel = service.channels[self.name]
+        channel.poll()
+        if requery != self._last_requery or self.changed(tick):
+            self.schedule.trigger()
+        self._last_requery = requery
+        choice = self.choose(service, tick, now)
+        if self.schedule.due(now, service.default_period_s, channel.busy):
+            channel.submit(*self.request(tick, choice.value if choice.value is not None else self.previous))
+            self.schedule.asked(now)
+            self.on_asked(tick)
+            if channel.poll() is not None:  # an inline reasoner without a latency model answers at once
+                choice = self.choose(service, tick, now)
+        service.note_source(self.name, choice.source, choice.fallback)
+        self.on_tick_done(tick, choice)
+        if choice.value is not None:
+            self.previous = choice.value
+        return choice
+
+    def choose(self, service: ServiceLike, tick: In, now: float) -> Choice[T]:
+        """The reasoner's answer while fresh and valid -> the geometric fallback -> ``when_none``."""
+        channel = service.channels[self.name]
+        fresh = channel.fresh(now)
+        if fresh is not None:
+            verdict = self.accept(fresh, tick)
+            if not isinstance(verdict, Rejected):
+                self.on_named(now)
+                return Choice(verdict, service.label, False)
+            why = verdict.reason
+        else:
+            why = why_no_answer(channel)
+        answer = self.fallback_cache.get(self.fallback_key(tick), now,
+                                         lambda: self.ask_fallback(service.fallback, tick),
+                                         lambda cached: self.fallback_still_valid(cached, tick))
+        value = self.accept_fallback(answer, tick)
+        if isinstance(value, Rejected):
+            return self.when_none(tick, now, value.reason)
+        self.on_named(now)
+        if not service.fallback_is_distinct:  # a plain geometric profile: its own answer, not a fallback
+            return Choice(value, service.label, False)
+        return Choice(value, f"geometric (fallback: {why})", True)
+
+    # -- what a question fills in ---------------------------------------------------------
+    def changed(self, tick: In) -> bool:
+        """A reason to ask again at once besides ``requery`` (default: none)."""
+        return False
+
+    @abstractmethod
+    def request(self, tick: In, in_force: T | None) -> tuple[Any, ...]:
+        """The arguments of the reasoner call, with the value in force as the previous answer."""
+
+    def on_asked(self, tick: In) -> None:
+        """Remember what was asked about (default: nothing)."""
+
+    @abstractmethod
+    def accept(self, fresh: Delivered[Any], tick: In) -> T | Rejected:
+        """The fresh answer as a value valid in the live scene, or why not."""
+
+    @abstractmethod
+    def fallback_key(self, tick: In) -> Any:
+        """What the cached fallback answer depends on; a new key recomputes it."""
+
+    @abstractmethod
+    def ask_fallback(self, fallback: Any, tick: In) -> Any:
+        """Ask the geometric reasoner directly (inline, milliseconds)."""
+
+    def fallback_still_valid(self, answer: Any, tick: In) -> bool:
+        """Whether a cached fallback answer may still be used (default: yes)."""
+        return True
+
+    @abstractmethod
+    def accept_fallback(self, answer: Any, tick: In) -> T | Rejected:
+        """The fallback answer as a value, or why there is none."""
+
+    @abstractmethod
+    def when_none(self, tick: In, now: float, why: str) -> Choice[T]:
+        """What is in force when neither the reasoner nor the fallback names a value."""
+
+    def on_named(self, now: float) -> None:
+        """A reasoner or the fallback named a value this tick (default: nothing)."""
+
+    def on_tick_done(self, tick: In, choice: Choice[T]) -> None:
+        """After the tick's choice (default: nothing)."""
+
+
+__all__ = ["AskConfig", "AskSchedule", "Choice", "Question", "Rejected", "ServiceLike", "TimedCache",
+           "why_no_answer"]

@@ -1,0 +1,219 @@
+"""The two questions the companion asks its reasoner: who is the group, and which cell to walk in.
+
+Each is a :class:`~bt_companion.reasoning.asking.Question`: the shared steps (poll, trigger,
+choose, ask, record) live there; here is only what differs per question. The skills
+IdentifyGroup and SelectCell are thin adapters that read ports, call ``step`` and write ports.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from bt_companion.model import Cell, Group, Scene
+from bt_companion.reasoning.asking import AskConfig, Choice, Question, Rejected
+from bt_companion.reasoning.base import CellAnswer, GroupAnswer
+from bt_companion.reasoning.parse import AnswerRejected, check_cell
+from bt_companion.reasoning.worker import Delivered
+from bt_companion.settings import check_settings, setting
+from bt_companion.space import InteractionSpace
+
+STANDING_SPEED_MPS = 0.2  # a group slower than this stands: it has no heading to face
+
+
+# -- who is the group --------------------------------------------------------------------------
+@dataclass(frozen=True)
+class GroupQuestionConfig(AskConfig):
+    """The group question's own knobs, besides the shared ones."""
+
+    near_m: float = setting(3.0, "a track appearing or vanishing this close to a member asks again", minimum=0.0)
+    hold_s: float = setting(1.5, "hold the last group this long when no reasoner can name one", minimum=0.0)
+
+    def __post_init__(self) -> None:
+        check_settings(self)
+
+
+@dataclass(frozen=True)
+class GroupTick:
+    """The group question's inputs on one tick."""
+
+    scene: Scene
+
+    @property
+    def live(self) -> frozenset[int]:
+        return self.scene.track_ids
+
+
+class GroupQuestion(Question[GroupTick, Group]):
+    """Who is the companion group: the reasoner's answer while fresh, else the geometric reasoner's.
+
+    Asked on a period, at once when a track appears or vanishes near the group, and on
+    ``requery``. An answer is used while fresh and only with its members that are live
+    tracks; if neither the reasoner nor the fallback can name a group, the last group (its
+    live members) is held for ``hold_s``; after that the value is None: the group is lost.
+    """
+
+    name = "group"
+    config: GroupQuestionConfig
+
+    def __init__(self, config: GroupQuestionConfig) -> None:
+        super().__init__(config)
+        self._named_t: float | None = None
+        self._last_ids: frozenset[int] = frozenset()
+
+    def changed(self, tick: GroupTick) -> bool:
+        """A track appeared or vanished within ``near_m`` of a member (or of the robot, at first)."""
+        live = tick.live
+        if not self._last_ids or live == self._last_ids:
+            return False
+        group = self.previous
+        anchors = [tr.position for tr in tick.scene.tracks if group is not None and tr.id in group]
+        anchors.append(tick.scene.robot.position)
+        anchor = np.array(anchors)
+        for tr in tick.scene.tracks:
+            if tr.id not in self._last_ids and \
+                    np.min(np.linalg.norm(anchor - tr.position, axis=1)) <= self.config.near_m:
+                return True
+        vanished = self._last_ids - live
+        return bool(group is not None and vanished & group.members)
+
+    def request(self, tick: GroupTick, in_force: Group | None) -> tuple[Any, ...]:
+        return (tick.scene, in_force)
+
+    def accept(self, fresh: Delivered[Any], tick: GroupTick) -> Group | Rejected:
+        members = fresh.answer.group.members & tick.live
+        if not members:
+            return Rejected("its members are gone")
+        return Group(members=frozenset(members), t=fresh.answer.t)
+
+    def fallback_key(self, tick: GroupTick) -> Any:
+        return (tick.live, self._last_requery)
+
+    def ask_fallback(self, fallback: Any, tick: GroupTick) -> GroupAnswer:
+        answer: GroupAnswer = fallback.identify_group(tick.scene, self.previous)
+        return answer
+
+    def accept_fallback(self, answer: GroupAnswer, tick: GroupTick) -> Group | Rejected:
+        members = answer.group.members & tick.live if answer.ok else frozenset()
+        if not members:
+            return Rejected(answer.error or "no members")
+        return Group(members=frozenset(members), t=tick.scene.t)
+
+    def when_none(self, tick: GroupTick, now: float, why: str) -> Choice[Group]:
+        held = self.previous
+        if held is not None and self._named_t is not None and now - self._named_t <= self.config.hold_s:
+            members = held.members & tick.live
+            if members:
+                return Choice(Group(members=frozenset(members), t=held.t), "held (no reasoner names a group)", True)
+        return Choice(None, f"group lost ({why})", True)
+
+    def on_named(self, now: float) -> None:
+        self._named_t = now
+
+    def on_tick_done(self, tick: GroupTick, choice: Choice[Group]) -> None:
+        self._last_ids = tick.live
+
+
+# -- which cell ------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class CellTick:
+    """The cell question's inputs on one tick."""
+
+    scene: Scene
+    group: Group
+    space: InteractionSpace
+
+
+class CellQuestion(Question[CellTick, Cell]):
+    """Which cell to walk in: the reasoner's answer while fresh -> the geometric reasoner -> none.
+
+    Asked on a period and whenever the group changes (or on ``requery``). An answer is used
+    while fresh, if it was asked about the same group, and if its cell is in the grid and
+    safe *now*: the grid moves with the group, so the centre is taken from the live grid,
+    and if the grid changed shape since, the cell at the same place relative to the group is
+    used (:func:`live_slot`). With no safe cell the value is None, so that a FixedCell sibling
+    (in a Selector) takes over.
+    """
+
+    name = "cell"
+
+    def __init__(self, config: AskConfig) -> None:
+        super().__init__(config)
+        self._asked_members: frozenset[int] | None = None
+
+    def changed(self, tick: CellTick) -> bool:
+        """The group changed since the last question. A grid that only changed shape is no
+        reason to ask: the answer is carried over by position."""
+        return self._asked_members is not None and self._asked_members != tick.group.members
+
+    def request(self, tick: CellTick, in_force: Cell | None) -> tuple[Any, ...]:
+        return (tick.scene, tick.group, tick.space, in_force)
+
+    def on_asked(self, tick: CellTick) -> None:
+        self._asked_members = tick.group.members
+
+    def accept(self, fresh: Delivered[Any], tick: CellTick) -> Cell | Rejected:
+        _, asked_group, asked_space, _ = fresh.request
+        if asked_group.members != tick.group.members:
+            return Rejected("answer is about another group")
+        slot = live_slot(fresh.answer.cell, asked_space, tick.space)
+        if slot is None:
+            return Rejected("grid changed shape")
+        try:
+            return check_cell(slot[0], slot[1], tick.space)
+        except AnswerRejected as exc:
+            return Rejected(f"answer now {exc.reason}")
+
+    def fallback_key(self, tick: CellTick) -> Any:
+        return (tick.group.members, (tick.space.n_rows, tick.space.n_cols))
+
+    def ask_fallback(self, fallback: Any, tick: CellTick) -> CellAnswer:
+        answer: CellAnswer = fallback.select_cell(tick.scene, tick.group, tick.space, self.previous)
+        return answer
+
+    def fallback_still_valid(self, answer: CellAnswer, tick: CellTick) -> bool:
+        """A cached cell that is no longer safe in the live grid is asked for again."""
+        return answer.ok and tick.space.is_safe(answer.cell.row, answer.cell.col)
+
+    def accept_fallback(self, answer: CellAnswer, tick: CellTick) -> Cell | Rejected:
+        if not answer.ok:
+            return Rejected(f"{answer.error or 'no safe cell'} (fixed cell takes over)")
+        try:
+            return check_cell(answer.cell.row, answer.cell.col, tick.space)
+        except AnswerRejected as exc:
+            return Rejected(f"geometric cell {exc.reason}")
+
+    def when_none(self, tick: CellTick, now: float, why: str) -> Choice[Cell]:
+        return Choice(None, f"none: {why}", True)
+
+
+def live_slot(answered: Cell, asked: InteractionSpace, live: InteractionSpace) -> tuple[int, int] | None:
+    """The answered cell in the live grid: the same (row, col), or, if the grid changed shape,
+    the live cell at the same place relative to the group.
+
+    The grid's shape follows the group's extent, so it gains or loses a row when a member's
+    tracked position jitters across a cell boundary. The (row, col) of a grid of another
+    shape names another place; the cell's position in the group's frame (relative to the
+    group centre, along its heading) is what the model chose, so that is carried over.
+    None if that place is outside the live grid.
+    """
+    if (asked.n_rows, asked.n_cols) == (live.n_rows, live.n_cols):
+        return answered.row, answered.col
+    local = asked.to_local(np.array([answered.x, answered.y]))
+    return live.index_of(live.to_odom(local))
+
+
+def walk_yaw(scene: Scene, group: Group) -> float | None:
+    """Face the way the group walks (mean member velocity), or None when it stands still."""
+    vs = [tr.velocity for tr in scene.tracks if tr.id in group.members]
+    if not vs:
+        return None
+    v = np.mean(vs, axis=0)
+    return float(math.atan2(v[1], v[0])) if float(np.hypot(*v)) > STANDING_SPEED_MPS else None
+
+
+__all__ = ["CellQuestion", "CellTick", "GroupQuestion", "GroupQuestionConfig", "GroupTick", "live_slot",
+           "walk_yaw"]
