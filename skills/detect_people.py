@@ -8,15 +8,16 @@ import numpy as np
 import py_trees
 from py_trees.ports import PortInformation
 
-from bt_companion.errors import ConfigError
 from bt_companion.io import SensorFrame
+from bt_companion.perception.detect import WALL_SUPPORT_MARGIN_M, DetectorConfig
 from bt_companion.perception.factory import DETECTORS, make_detector
 from bt_companion.perception.pipeline import PeoplePerception
 from bt_companion.perception.track import PeopleTracker, TrackerConfig
-from bt_companion.tree.context import Context
-from bt_companion.tree.skill import Param, Skill
+from bt_companion.tree.skill import Param, Skill, config_from, params_from
 
 Status = py_trees.common.Status
+
+_DETECTOR_NAMES = {"cell_m": "cluster_tolerance_m", "person_max_top_m": "person_max_height_m"}
 
 
 class DetectPeople(Skill):
@@ -44,39 +45,25 @@ class DetectPeople(Skill):
         "detector": Param(str, default="classical", choices=DETECTORS, description="people detector"),
         "weights": Param(str, default=None, nullable=True,
                          description="checkpoint path for the learned detector"),
-        "cluster_tolerance_m": Param(float, default=0.1, minimum=0.02, maximum=0.5,
-                                     description="clustering cell size (points closer join)"),
-        "max_range_m": Param(float, default=12.0, minimum=1.0,
-                             description="ignore returns farther than this"),
-        "person_max_height_m": Param(float, default=1.82, minimum=1.0, maximum=2.5,
-                                     description="taller clusters are obstacles (sim people are 1.75 m)"),
-        "birth_hits": Param(int, default=3, minimum=1,
-                            description="scans with a hit before a track is reported"),
-        "death_timeout_s": Param(float, default=1.8, minimum=0.1,
-                                 description="a track unseen this long is dropped"),
-        "history_s": Param(float, default=4.0, minimum=0.0, description="trajectory window kept per track"),
+        **params_from(DetectorConfig, only=("cell_m", "max_range_m", "person_max_top_m"), names=_DETECTOR_NAMES),
+        **params_from(TrackerConfig, only=("birth_hits", "death_timeout_s", "history_s")),
     }
 
     def __init__(self, name: str | None = None, **params: Any) -> None:
         super().__init__(name=name, **params)
-        self._perception: PeoplePerception | None = None
-        self._last_points_t: float | None = None
-        self._have_output = False
-
-    def on_setup(self, context: Context) -> None:
         p = self.params
+        # built at load time (py_trees: construct in __init__), so a bad value or a missing
+        # checkpoint is a tree error with file:line, never a tick's
         detector = make_detector(
             p.detector, weights=p.weights, cell_m=p.cluster_tolerance_m, max_range_m=p.max_range_m,
-            person_max_top_m=p.person_max_height_m, wall_support_z_m=p.person_max_height_m - 0.04,
+            person_max_top_m=p.person_max_height_m,
+            wall_support_z_m=p.person_max_height_m - WALL_SUPPORT_MARGIN_M,
         )
-        try:
-            tracker_cfg = TrackerConfig(
-                birth_hits=p.birth_hits, death_timeout_s=p.death_timeout_s, history_s=p.history_s,
-                report_coast_s=min(TrackerConfig.report_coast_s, p.death_timeout_s),
-            )
-        except ValueError as exc:
-            raise ConfigError(f"{self.name}: {exc}") from exc
+        tracker_cfg = config_from(TrackerConfig, p, report_coast_s=min(TrackerConfig.report_coast_s,
+                                                                      p.death_timeout_s))
         self._perception = PeoplePerception(detector=detector, tracker=PeopleTracker(tracker_cfg))
+        self._last_points_t: float | None = None
+        self._have_output = False
 
     def update(self) -> Status:
         frame = self.read_input("frame")
@@ -92,8 +79,6 @@ class DetectPeople(Skill):
         stamp = frame.points_t if frame.points_t is not None else frame.t
         if self._last_points_t is not None and stamp == self._last_points_t:
             return Status.SUCCESS  # same scan: the outputs already hold its result
-        if self._perception is None:
-            raise RuntimeError(f"{self.name}: update() before setup(context=...)")
         if self._perception.tracker.time is not None and stamp < self._perception.tracker.time:
             self._perception.tracker.reset()  # the clock went back (sim reset): start over
         out = self._perception.process(frame.points, stamp, frame.robot, frame.extrinsic)

@@ -7,7 +7,6 @@ import py_trees
 import pytest
 from py_trees.common import Status
 
-from bt_companion.errors import ConfigError
 from bt_companion.io import SensorExtrinsic, SensorFrame
 from bt_companion.model import RobotState, Track
 from bt_companion.perception.synthetic import cast, person
@@ -108,10 +107,11 @@ def test_bad_parameters_fail_at_load_time(tmp_path):
     path.write_text(TREE.replace("{birth_hits: 2}", "{detector: yolo}"))
     with pytest.raises(TreeLoadError, match="detector"):
         load_tree(path)
+    # a missing checkpoint is found when the tree loads (the detector is built in __init__),
+    # as a file:line error, not when the run starts
     path.write_text(TREE.replace("{birth_hits: 2}", "{detector: learned, weights: /nonexistent/pillars.pt}"))
-    tree = load_tree(path)
-    try:
-        with pytest.raises(ConfigError, match="not found"):
-            Runtime(tree=tree, context=Context(io=_FrameIO(), clock=ManualClock())).setup()
-    finally:
-        py_trees.blackboard.Blackboard.clear()
+    with pytest.raises(TreeLoadError, match=r"bad\.yaml:\d+ .*DetectPeople.*weights not found"):
+        load_tree(path)
+    path.write_text(TREE.replace("{birth_hits: 2}", "{death_timeout_s: 0}"))
+    with pytest.raises(TreeLoadError, match=r"parameter 'death_timeout_s' must be > 0, got 0"):
+        load_tree(path)

@@ -51,39 +51,46 @@ from scipy.spatial import cKDTree
 
 from bt_companion.model import Pose2D
 from bt_companion.perception.types import Detection, DetectionResult
+from bt_companion.settings import check_settings, setting
+
+# Over-head wall evidence starts this far under the tallest head allowed: a head's own top
+# returns (the scan ring that grazes the crown) stay below it, a wall's continue above.
+WALL_SUPPORT_MARGIN_M = 0.04
 
 
 @dataclass(frozen=True)
 class DetectorConfig:
     """Parameters of the classical detector; every distance in metres, heights above ground."""
 
-    min_range_m: float = 0.35          # closer returns are the robot itself
-    max_range_m: float = 12.0          # crop: beyond this people get too few points, walls look like them
-    ground: str = "band"               # "band": z > ground_z_m; "plane": fit the ground first
-    ground_z_m: float = 0.12           # height band floor (above the fitted ground)
-    max_z_m: float = 3.0               # ignore points above (ceilings, branches)
-    cell_m: float = 0.1                # clustering cell = cluster tolerance
-    voxel_m: float = 0.05              # keep one point per voxel (0: keep all)
-    min_points: int = 8                # a person has at least this many returns
-    person_split_width_m: float = 0.62  # a cluster longer than this may be several people
-    person_max_width_m: float = 0.75   # one person's largest horizontal extent
-    person_max_width_near_m: float = 0.52  # ... when the head is out of view (sim bodies: 0.45 m)
-    person_min_width_m: float = 0.05
-    person_max_top_m: float = 1.82     # taller than this is not a person (the sim: people 1.75, walls 2.0)
-    wall_support_z_m: float = 1.78     # returns above this (over any head) are evidence of a wall
-    person_min_top_m: float = 1.3      # a fully visible person reaches this high (sim obstacles: 1.2)
-    person_max_bottom_m: float = 0.9   # a person's cluster reaches down at least to here
-    person_min_span_m: float = 0.3     # vertical extent of a person's points
-    fov_up_deg: float = 52.0           # sensor's upper field-of-view limit
-    top_margin_m: float = 0.08         # slack under the field-of-view top in the height gate
-    split_separation_m: float = 0.4    # density peaks closer than this are one person
-    person_min_separation_m: float = 0.3  # two detections closer than this are one person
-    split_smoothing_m: float = 0.08    # Gaussian sigma of the density used for splitting
-    body_half_width_m: float = 0.19    # body ellipse: half the shoulder-to-shoulder width (mean over height)
-    body_half_depth_m: float = 0.12    # body ellipse: half the chest-to-back depth
-    person_min_thickness_m: float = 0.012  # a body's visible arc is curved; a wall stretch is flat
-    wall_max_residual_m: float = 0.025  # a long component this close to a line is a wall (2 cm noise)
-    wall_min_length_m: float = 1.2
+    min_range_m: float = setting(0.35, "closer returns are the robot itself", minimum=0.0)
+    max_range_m: float = setting(12.0, "crop: beyond this people get too few points, walls look like them",
+                                 minimum=1.0)
+    ground: str = setting("band", "'band': z > ground_z_m; 'plane': fit the ground first", choices=("band", "plane"))
+    ground_z_m: float = setting(0.12, "height band floor (above the fitted ground)")
+    max_z_m: float = setting(3.0, "ignore points above (ceilings, branches)")
+    cell_m: float = setting(0.1, "clustering cell = cluster tolerance", minimum=0.02, maximum=0.5)
+    voxel_m: float = setting(0.05, "keep one point per voxel (0: keep all)", minimum=0.0)
+    min_points: int = setting(8, "a person has at least this many returns", minimum=1)
+    person_split_width_m: float = setting(0.62, "a cluster longer than this may be several people")
+    person_max_width_m: float = setting(0.75, "one person's largest horizontal extent")
+    person_max_width_near_m: float = setting(0.52, "... when the head is out of view (sim bodies: 0.45 m)")
+    person_min_width_m: float = setting(0.05, "one person's smallest horizontal extent")
+    person_max_top_m: float = setting(1.82, "taller than this is not a person (the sim: people 1.75, walls 2.0)",
+                                      minimum=1.0, maximum=2.5)
+    wall_support_z_m: float = setting(1.78, "returns above this (over any head) are evidence of a wall")
+    person_min_top_m: float = setting(1.3, "a fully visible person reaches this high (sim obstacles: 1.2)")
+    person_max_bottom_m: float = setting(0.9, "a person's cluster reaches down at least to here")
+    person_min_span_m: float = setting(0.3, "vertical extent of a person's points")
+    fov_up_deg: float = setting(52.0, "sensor's upper field-of-view limit")
+    top_margin_m: float = setting(0.08, "slack under the field-of-view top in the height gate")
+    split_separation_m: float = setting(0.4, "density peaks closer than this are one person")
+    person_min_separation_m: float = setting(0.3, "two detections closer than this are one person")
+    split_smoothing_m: float = setting(0.08, "Gaussian sigma of the density used for splitting")
+    body_half_width_m: float = setting(0.19, "body ellipse: half the shoulder-to-shoulder width (mean over height)")
+    body_half_depth_m: float = setting(0.12, "body ellipse: half the chest-to-back depth")
+    person_min_thickness_m: float = setting(0.012, "a body's visible arc is curved; a wall stretch is flat")
+    wall_max_residual_m: float = setting(0.025, "a long component this close to a line is a wall (2 cm noise)")
+    wall_min_length_m: float = setting(1.2, "a straight component at least this long is a wall")
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> DetectorConfig:
@@ -95,8 +102,7 @@ class DetectorConfig:
         return replace(cls(), **values)
 
     def __post_init__(self) -> None:
-        if self.ground not in ("band", "plane"):
-            raise ValueError(f"detector ground must be 'band' or 'plane', got {self.ground!r}")
+        check_settings(self)
         if self.cell_m <= 0 or self.max_range_m <= self.min_range_m:
             raise ValueError("detector needs cell_m > 0 and max_range_m > min_range_m")
 
@@ -352,7 +358,7 @@ class ClassicalDetector:
     ) -> tuple[list[Detection], np.ndarray]:
         """People in one component, and the indices (into ``pts``) of their points."""
         cfg = self.config
-        none = ([], np.zeros(0, dtype=np.int64))
+        none: tuple[list[Detection], np.ndarray] = ([], np.zeros(0, dtype=np.int64))
         if pts.shape[0] < cfg.min_points:
             return none
         xy = pts[:, :2]

@@ -39,6 +39,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from bt_companion.model import Track
+from bt_companion.settings import check_settings, setting
 
 _BIG = 1e6
 
@@ -47,24 +48,27 @@ _BIG = 1e6
 class TrackerConfig:
     """Tracker parameters (seconds, metres, m/s^2)."""
 
-    meas_std_m: float = 0.08         # detection position noise
-    accel_std: float = 1.5           # white-noise acceleration of a walking person
-    init_speed_std: float = 1.0      # prior spread of a new track's velocity
-    gate_m: float = 0.7              # hard gate: never associate farther than this
-    gate_chi2: float = 13.8          # statistical gate (chi-square, 2 dof, 99.9 %)
-    birth_hits: int = 3              # hits before a track is confirmed and reported
-    tentative_max_misses: int = 2    # a tentative track dies after this many missed scans
-    death_timeout_s: float = 1.8     # a confirmed track dies this long after its last hit
-    report_coast_s: float = 1.2      # coasting tracks are reported for this long
-    occluded_max_s: float = 60.0     # a track hidden behind a nearer person lives this long unseen
-    report_occluded_s: float = 60.0  # ... and is reported for this long (at its prediction)
-    max_pos_std_m: float = 0.6       # cap on a coasting track's position spread
-    reacquire_growth_mps: float = 0.3  # an unseen track's gate grows this much per second unseen ...
-    reacquire_max_m: float = 1.2     # ... up to this
-    occluder_half_width_m: float = 0.25  # shadow cast by a detected person
-    neighbour_radius_m: float = 1.5  # a hidden track walks with the visible people this close
-    history_s: float = 4.0           # trajectory window kept per track
-    max_speed_mps: float = 3.0       # velocity clamp: nobody in the sim runs faster
+    meas_std_m: float = setting(0.08, "detection position noise", above=0.0)
+    accel_std: float = setting(1.5, "white-noise acceleration of a walking person", above=0.0)
+    init_speed_std: float = setting(1.0, "prior spread of a new track's velocity", above=0.0)
+    gate_m: float = setting(0.7, "hard gate: never associate farther than this", above=0.0)
+    gate_chi2: float = setting(13.8, "statistical gate (chi-square, 2 dof, 99.9 %)", above=0.0)
+    birth_hits: int = setting(3, "hits before a track is confirmed and reported", minimum=1)
+    tentative_max_misses: int = setting(2, "a tentative track dies after this many missed scans", minimum=0)
+    death_timeout_s: float = setting(1.8, "a confirmed track dies this long after its last hit", above=0.0)
+    report_coast_s: float = setting(1.2, "coasting tracks are reported for this long", minimum=0.0)
+    occluded_max_s: float = setting(60.0, "a track hidden behind a nearer person lives this long unseen",
+                                    minimum=0.0)
+    report_occluded_s: float = setting(60.0, "... and is reported for this long (at its prediction)", minimum=0.0)
+    max_pos_std_m: float = setting(0.6, "cap on a coasting track's position spread", above=0.0)
+    reacquire_growth_mps: float = setting(0.3, "an unseen track's gate grows this much per second unseen ...",
+                                          minimum=0.0)
+    reacquire_max_m: float = setting(1.2, "... up to this", minimum=0.0)
+    occluder_half_width_m: float = setting(0.25, "shadow cast by a detected person", minimum=0.0)
+    neighbour_radius_m: float = setting(1.5, "a hidden track walks with the visible people this close",
+                                        minimum=0.0)
+    history_s: float = setting(4.0, "trajectory window kept per track", minimum=0.0)
+    max_speed_mps: float = setting(3.0, "velocity clamp: nobody in the sim runs faster", above=0.0)
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> TrackerConfig:
@@ -76,8 +80,7 @@ class TrackerConfig:
         return replace(cls(), **values)
 
     def __post_init__(self) -> None:
-        if self.birth_hits < 1 or self.death_timeout_s <= 0 or self.gate_m <= 0:
-            raise ValueError("tracker needs birth_hits >= 1, death_timeout_s > 0 and gate_m > 0")
+        check_settings(self)
 
 
 class _KalmanTrack:

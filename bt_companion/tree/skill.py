@@ -162,34 +162,40 @@ def params_from(
     only: tuple[str, ...] | None = None,
     exclude: tuple[str, ...] = (),
     prefix: str = "",
+    names: dict[str, str] | None = None,
     overrides: dict[str, dict[str, Any]] | None = None,
 ) -> dict[str, Param]:
     """A skill's Params for the declared fields of a core config class.
 
     The name, default, range and description come from the field (``settings.setting``),
-    so they exist once; ``prefix`` namespaces them (``costmap_`` + ``size_m``), and
+    so they exist once; ``prefix`` namespaces them (``costmap_`` + ``size_m``), ``names``
+    gives a field another parameter name (``cell_m`` -> ``cluster_tolerance_m``), and
     ``overrides`` changes a Param attribute where the skill means something else by it.
     """
     overrides = overrides or {}
+    names = names or {}
     out: dict[str, Param] = {}
     for name, decl in declared_settings(config_cls).items():
         if (only is not None and name not in only) or name in exclude:
             continue
-        out[prefix + name] = Param.from_setting(decl, **overrides.get(name, {}))
+        out[names.get(name, prefix + name)] = Param.from_setting(decl, **overrides.get(name, {}))
     missing = set(only or ()) - set(declared_settings(config_cls))
     if missing:
         raise TypeError(f"{config_cls.__name__} declares no settings {sorted(missing)}")
     return out
 
 
-def config_from(config_cls: type, params: Any, *, prefix: str = "", **extra: Any) -> Any:
+def config_from(config_cls: type, params: Any, *, prefix: str = "", names: dict[str, str] | None = None,
+                **extra: Any) -> Any:
     """Build ``config_cls`` from a skill's params (the fields ``params_from`` exposed) plus ``extra``.
 
-    A ValueError from the config's own checks is a ParamError naming the parameter's value.
+    ``prefix`` and ``names`` as given to ``params_from``. A ValueError from the config's own
+    checks is a ParamError naming the parameter's value.
     """
+    names = names or {}
     values = dict(extra)
     for name in declared_settings(config_cls):
-        key = prefix + name
+        key = names.get(name, prefix + name)
         if name not in values and hasattr(params, key):
             values[name] = getattr(params, key)
     try:
