@@ -16,6 +16,16 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+# Below this speed a person (or a group's mean) stands: its velocity is sensor noise and it
+# has no heading to walk along. People walk at 1.1-1.4 m/s; tracker noise on a standing
+# person is under 0.1 m/s.
+STANDING_SPEED_MPS = 0.2
+
+
+def wrap_angle(angle: float) -> float:
+    """The same direction in (-pi, pi]: differences of headings must not jump by 2 pi."""
+    return math.atan2(math.sin(angle), math.cos(angle))
+
 
 @dataclass(frozen=True)
 class Pose2D:

@@ -37,7 +37,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import cKDTree
 
-from bt_companion.model import Cell, Group, Scene
+from bt_companion.model import STANDING_SPEED_MPS, Cell, Group, Scene, wrap_angle
+from bt_companion.settings import check_settings, setting
 
 FRAMES = ("heading", "global")
 
@@ -55,24 +56,49 @@ class SpaceParams:
     read larger (or inf), which no rule here distinguishes from "far".
     """
 
-    delta_m: float = 0.5
-    x_offset_m: float = 1.5
-    y_offset_m: float = 1.5
-    frame: str = "heading"
-    still_speed_mps: float = 0.2
-    person_clearance_m: float = 1.0
-    obstacle_clearance_m: float = 0.6
-    occupied_radius_m: float = 0.3
-    line_of_sight_m: float = 0.25
-    obstacle_range_m: float = 5.0
+    delta_m: float = setting(0.5, "grid spacing Δ (paper: 0.5 m)", minimum=0.05)
+    x_offset_m: float = setting(1.5, "x offset of the grid (paper: 1.5 m)", minimum=0.0)
+    y_offset_m: float = setting(1.5, "y offset of the grid (paper: 1.5 m)", minimum=0.0)
+    frame: str = setting("heading", "'heading' (x along the group's walk) or 'global' (the paper's exact form)",
+                         choices=FRAMES)
+    still_speed_mps: float = setting(STANDING_SPEED_MPS, "below this mean speed the group has no heading of its own",
+                                     minimum=0.0)
+    person_clearance_m: float = setting(1.0, "cells closer than this to a person are unsafe (CBF r)", minimum=0.0)
+    obstacle_clearance_m: float = setting(0.6, "cells closer than this to an obstacle point are unsafe",
+                                          minimum=0.0)
+    occupied_radius_m: float = setting(0.3, "a cell whose centre is this close to a person is occupied",
+                                       minimum=0.0)
+    line_of_sight_m: float = setting(0.25, "an obstacle this close to the centroid-cell segment blocks the cell",
+                                     minimum=0.0)
+    obstacle_range_m: float = setting(5.0, "obstacle distances are exact up to this range", above=0.0)
 
     def __post_init__(self) -> None:
-        if self.frame not in FRAMES:
-            raise ValueError(f"frame must be one of {FRAMES}, got {self.frame!r}")
-        if not self.delta_m > 0:
-            raise ValueError(f"delta_m must be positive, got {self.delta_m}")
-        if self.x_offset_m < 0 or self.y_offset_m < 0:
-            raise ValueError("offsets must not be negative")
+        check_settings(self)
+
+
+class HeadingFilter:
+    """A low-pass filter on the group's heading, so the grid does not twitch with every step.
+
+    Exponential on the unit circle with time constant ``tau_s`` (0: no filtering); while the
+    group stands still (no heading) the last one is kept, and before it has ever walked the
+    value is None (the global frame).
+    """
+
+    def __init__(self, tau_s: float) -> None:
+        self.tau_s = tau_s
+        self.heading: float | None = None
+        self._t: float | None = None
+
+    def update(self, raw: float | None, now: float) -> float | None:
+        if raw is None:
+            return self.heading
+        if self.heading is None or self._t is None or self.tau_s <= 0:
+            self.heading = raw
+        else:
+            a = 1.0 - math.exp(-max(0.0, now - self._t) / self.tau_s)
+            self.heading = wrap_angle(self.heading + a * wrap_angle(raw - self.heading))
+        self._t = now
+        return self.heading
 
 
 def grid_size(extent_m: float, offset_m: float, delta_m: float) -> int:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -10,10 +9,13 @@ import py_trees
 from py_trees.ports import PortInformation
 
 from bt_companion.model import Group, RobotState, Scene
-from bt_companion.space import FRAMES, InteractionSpace, SpaceParams, build_space, group_heading
-from bt_companion.tree.skill import Param, Skill
+from bt_companion.space import HeadingFilter, InteractionSpace, SpaceParams, build_space, group_heading
+from bt_companion.tree.skill import Param, Skill, config_from, params_from
 
 Status = py_trees.common.Status
+
+_EXPOSED = ("frame", "delta_m", "x_offset_m", "y_offset_m", "person_clearance_m", "obstacle_clearance_m",
+            "still_speed_mps")
 
 
 class BuildInteractionSpace(Skill):
@@ -37,31 +39,15 @@ class BuildInteractionSpace(Skill):
                                  description="the grid with per-cell centre, distances and unsafe flags"),
     }
     PARAMETERS = {
-        "frame": Param(str, default="heading", choices=FRAMES,
-                       description="'heading' (x along the group's walk) or 'global' (the paper's exact form)"),
-        "delta_m": Param(float, default=0.5, minimum=0.05, description="grid spacing Δ (paper: 0.5 m)"),
-        "x_offset_m": Param(float, default=1.5, minimum=0.0, description="x offset of the grid (paper: 1.5 m)"),
-        "y_offset_m": Param(float, default=1.5, minimum=0.0, description="y offset of the grid (paper: 1.5 m)"),
-        "person_clearance_m": Param(float, default=1.0, minimum=0.0,
-                                    description="cells closer than this to a person are unsafe (CBF r)"),
-        "obstacle_clearance_m": Param(float, default=0.6, minimum=0.0,
-                                      description="cells closer than this to an obstacle point are unsafe"),
-        "still_speed_mps": Param(float, default=0.2, minimum=0.0,
-                                 description="below this mean speed the group has no heading of its own"),
+        **params_from(SpaceParams, only=_EXPOSED),
         "heading_tau_s": Param(float, default=0.5, minimum=0.0,
                                description="time constant of the heading filter (0: no filtering)"),
     }
 
     def __init__(self, name: str | None = None, **params: Any) -> None:
         super().__init__(name=name, **params)
-        p = self.params
-        self._space_params = SpaceParams(
-            delta_m=p.delta_m, x_offset_m=p.x_offset_m, y_offset_m=p.y_offset_m, frame=p.frame,
-            still_speed_mps=p.still_speed_mps, person_clearance_m=p.person_clearance_m,
-            obstacle_clearance_m=p.obstacle_clearance_m,
-        )
-        self._heading: float | None = None
-        self._heading_t: float | None = None
+        self._space_params = config_from(SpaceParams, self.params)
+        self._heading = HeadingFilter(self.params.heading_tau_s)
 
     def update(self) -> Status:
         group = self.read_input("group")
@@ -84,20 +70,8 @@ class BuildInteractionSpace(Skill):
         return Status.SUCCESS
 
     def _filtered_heading(self, scene: Scene, group: Group) -> float | None:
-        """Exponential filter on the unit circle; holds the last heading while the group stands."""
         raw = group_heading(scene, group.members, self._space_params.still_speed_mps)
-        now = self.clock.now()
-        if raw is None:
-            return self._heading
-        if self._heading is None or self._heading_t is None or self.params.heading_tau_s <= 0:
-            self._heading = raw
-        else:
-            dt = max(0.0, now - self._heading_t)
-            a = 1.0 - math.exp(-dt / self.params.heading_tau_s)
-            err = math.atan2(math.sin(raw - self._heading), math.cos(raw - self._heading))
-            self._heading = math.atan2(math.sin(self._heading + a * err), math.cos(self._heading + a * err))
-        self._heading_t = now
-        return self._heading
+        return self._heading.update(raw, self.clock.now())
 
 
 __all__ = ["BuildInteractionSpace"]

@@ -31,3 +31,26 @@ def test_unknown_section_is_refused_with_a_suggestion(write_yaml):
         load_run_config(path)
     plugin = load_run_config(write_yaml("ok.yaml", "plugins: {my_pkg: {gain: 2}}\n"))
     assert plugin == {"plugins": {"my_pkg": {"gain": 2}}}
+
+
+def test_profiles_of_a_loaded_config_are_checked_against_the_backend_declaration(write_yaml):
+    from bt_companion.errors import ConfigError
+    from bt_companion.reasoning.profiles import resolve_profile
+
+    config = load_run_config(write_yaml("run.yaml", """
+        reasoners:
+          vlm: {backend: openai, model: m, timeout: 2}
+          local: {backend: opnai, model: m}
+          gpu: {backend: transformers, model_path: /models/qwen, max_new_tokens: 0}
+          offline: {backend: geometric, params: {leave_cost: 1.8}}
+    """))
+    with pytest.raises(ConfigError, match=r"config reasoners\.vlm: unknown keys \['timeout'\] for backend openai "
+                                          r"\(did you mean 'timeout_s'\?\)"):
+        resolve_profile(config, "vlm")
+    with pytest.raises(ConfigError, match=r"config reasoners\.local: backend must be one of .*'openai'.* "
+                                          r"\(did you mean 'openai'\?\)"):
+        resolve_profile(config, "local")
+    with pytest.raises(ConfigError, match=r"config reasoners\.gpu: max_new_tokens must be an integer >= 1, got 0"):
+        resolve_profile(config, "gpu")
+    offline = resolve_profile(config, "offline")
+    assert offline.inline and offline.options == {"params": {"leave_cost": 1.8}} and offline.deadline_s == 1.0

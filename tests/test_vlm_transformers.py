@@ -34,7 +34,7 @@ def _tiny_checkpoint(path: Path) -> Path:
     tok.decoder = decoders.ByteLevel()
     fast = PreTrainedTokenizerFast(tokenizer_object=tok, eos_token="<|im_end|>", pad_token="<|endoftext|>")
     fast.add_special_tokens({"additional_special_tokens": SPECIALS})
-    ids = {t: fast.convert_tokens_to_ids(t) for t in SPECIALS}
+    ids: dict[str, int] = {t: int(fast.convert_tokens_to_ids(t)) for t in SPECIALS}  # type: ignore[arg-type]
     fast.save_pretrained(path)
 
     config = Qwen2_5_VLConfig(

@@ -12,10 +12,38 @@ answer is worth nothing. The key comes from the environment variable the config 
 from __future__ import annotations
 
 import os
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, ClassVar
 
 from bt_companion.errors import ConfigError
-from bt_companion.reasoning.vlm import TransportError, VlmRequest
+from bt_companion.reasoning.backends import REQUIRED
+from bt_companion.reasoning.vlm import TransportError, VlmOptions, VlmReasonerBackend, VlmRequest
+from bt_companion.settings import setting
+
+
+@dataclass(frozen=True)
+class GeminiOptions(VlmOptions):
+    """A profile's options for ``backend: gemini``."""
+
+    model: str = setting(REQUIRED, "the Gemini model's name (e.g. gemini-2.5-flash-lite)")
+    api_key_env: str = setting("GEMINI_API_KEY", "name of the environment variable that holds the key (never the key)")
+    base_url: str | None = setting(None, "another API endpoint (a proxy); null: Google's")
+    timeout_s: float = setting(2.5, "per-request timeout (s)", above=0.0)
+    max_retries: int = setting(0, "retries of a failed request", minimum=0, maximum=1)
+    temperature: float = setting(0.0, "sampling temperature", minimum=0.0)
+    max_tokens: int = setting(1024, "longest answer (tokens)", minimum=1)
+
+
+class GeminiReasonerBackend(VlmReasonerBackend):
+    """Google's Gemini API through the native google-genai SDK."""
+
+    Options: ClassVar[type] = GeminiOptions
+
+    def default_deadline_s(self, options: Any) -> float:
+        return float(options.timeout_s * (1 + options.max_retries) + 0.5)
+
+    def client(self, options: Any) -> GeminiBackend:
+        return GeminiBackend(**self.client_options(options))
 
 
 class GeminiBackend:

@@ -36,17 +36,23 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
-from typing import Any
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
 from bt_companion.errors import ConfigError
 from bt_companion.model import Cell, Group, Scene
+from bt_companion.reasoning.backends import ReasonerBackend
 from bt_companion.reasoning.base import CellAnswer, GroupAnswer
 from bt_companion.reasoning.grouping import PartitionParams, cluster, pair_cost, pair_stats
 from bt_companion.reasoning.grouping import partition as partition_scene
+from bt_companion.settings import setting
 from bt_companion.space import InteractionSpace
+
+if TYPE_CHECKING:
+    from bt_companion.reasoning.profiles import ReasonerProfile
 
 BACKEND = "geometric"
 
@@ -160,7 +166,7 @@ def _params_from_kwargs(kwargs: dict[str, Any]) -> tuple[PartitionParams, Compan
         for k in hits:
             per[k][key] = per_value
     try:
-        return tuple(replace(g, **p) for g, p in zip(groups, per, strict=True))  # type: ignore[return-value]
+        return tuple(replace(g, **p) for g, p in zip(groups, per, strict=True))
     except (TypeError, ValueError) as exc:
         raise ConfigError(f"geometric reasoner: bad parameter value ({exc})") from exc
 
@@ -449,11 +455,38 @@ def cell_costs(
     return total, why
 
 
+@dataclass(frozen=True)
+class GeometricOptions:
+    """A profile's options for ``backend: geometric``."""
+
+    params: Mapping[str, Any] | None = setting(
+        None, "overrides of PartitionParams, CompanionParams and CellParams fields (e.g. {leave_cost: 1.8})"
+    )
+
+
+class GeometricReasonerBackend(ReasonerBackend):
+    """The offline geometric reasoner: proxemics and trajectories, deterministic, milliseconds."""
+
+    Options: ClassVar[type] = GeometricOptions
+    inline: ClassVar[bool] = True  # a few ms and deterministic: answered on the tick's thread
+
+    def default_deadline_s(self, options: Any) -> float:
+        return 1.0
+
+    def default_period_s(self, options: Any) -> float:
+        return 0.5
+
+    def build(self, options: Any, profile: ReasonerProfile) -> GeometricReasoner:
+        return GeometricReasoner(**dict(options.params or {}))
+
+
 __all__ = [
     "BACKEND",
     "ETH_PARTITION",
     "CellParams",
     "CompanionParams",
+    "GeometricOptions",
     "GeometricReasoner",
+    "GeometricReasonerBackend",
     "cell_costs",
 ]

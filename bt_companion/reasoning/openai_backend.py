@@ -13,12 +13,43 @@ from __future__ import annotations
 
 import base64
 import os
-from typing import Any
+from dataclasses import dataclass
+from typing import Any, ClassVar
 
 from bt_companion.errors import ConfigError
-from bt_companion.reasoning.vlm import TransportError, VlmRequest
+from bt_companion.reasoning.backends import REQUIRED
+from bt_companion.reasoning.vlm import TransportError, VlmOptions, VlmReasonerBackend, VlmRequest
+from bt_companion.settings import setting
 
 RESPONSE_FORMATS = ("json_schema", "json_object", "none")
+
+
+@dataclass(frozen=True)
+class OpenAIOptions(VlmOptions):
+    """A profile's options for ``backend: openai``."""
+
+    model: str = setting(REQUIRED, "the model's name on the server")
+    base_url: str | None = setting(None, "the server's URL (e.g. http://127.0.0.1:8000/v1); null: api.openai.com")
+    api_key_env: str | None = setting(
+        None, "name of the environment variable that holds the key (never the key); null: a local server"
+    )
+    timeout_s: float = setting(2.5, "per-request timeout (s)", above=0.0)
+    max_retries: int = setting(1, "retries of a failed request", minimum=0, maximum=1)
+    temperature: float = setting(0.0, "sampling temperature", minimum=0.0)
+    max_tokens: int = setting(1024, "longest answer (tokens)", minimum=1)
+    response_format: str = setting("json_schema", "how the answer's JSON is asked for", choices=RESPONSE_FORMATS)
+
+
+class OpenAIReasonerBackend(VlmReasonerBackend):
+    """Any OpenAI-compatible chat-completions server (OpenAI, Gemini's endpoint, vLLM, Ollama...)."""
+
+    Options: ClassVar[type] = OpenAIOptions
+
+    def default_deadline_s(self, options: Any) -> float:
+        return float(options.timeout_s * (1 + options.max_retries) + 0.5)
+
+    def client(self, options: Any) -> OpenAIBackend:
+        return OpenAIBackend(**self.client_options(options))
 
 
 class OpenAIBackend:

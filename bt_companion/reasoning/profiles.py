@@ -12,7 +12,10 @@ tree never holds a URL, a model name or a key (DESIGN.md, Reasoners contract)::
 With no ``reasoners:`` section, ``vlm`` resolves to ``offline`` (the geometric reasoner)
 and says so once in the log: the project runs offline by default.
 
-Besides the backend's own options, every profile may set how the worker treats it:
+A profile's ``backend`` names a plugin of the entry-point group ``bt_companion.reasoners``
+(:mod:`bt_companion.reasoning.backends`): the backend declares its options, defaults and
+ranges, and this module checks a profile against that declaration without knowing any
+backend. Besides the backend's own options, every profile may set how the worker treats it:
 ``deadline_s`` (abandon a request after this), ``max_age_s`` (use an answer while it is at
 most this old), ``period_s`` (how often the skills re-ask) and ``latency`` (a latency model
 in sim time, for the sim only)::
@@ -39,10 +42,12 @@ from typing import Any
 import numpy as np
 
 from bt_companion.errors import ConfigError
+from bt_companion.reasoning.backends import WORKER_KEYS, get_backend
 
 log = logging.getLogger(__name__)
 
-BACKENDS = ("geometric", "openai", "gemini", "transformers")
+#: The backend of the default ``offline`` profile, and of every profile's fallback (DESIGN.md).
+FALLBACK_BACKEND = "geometric"
 DEFAULT_PROFILE = "offline"
 
 # Mean VLM latencies of the paper (s): 30 scenes, 5-10 people.
@@ -55,16 +60,8 @@ PAPER_LATENCY_S = {
 }
 PAPER_LATENCY_CV = 0.25
 
-# Options each backend's constructor takes (beyond the worker keys below).
-_BACKEND_KEYS: dict[str, tuple[str, ...]] = {
-    "geometric": ("params",),
-    "openai": ("base_url", "model", "api_key_env", "timeout_s", "max_retries", "temperature",
-               "max_tokens", "response_format", "image_px"),
-    "gemini": ("base_url", "model", "api_key_env", "timeout_s", "max_retries", "temperature",
-               "max_tokens", "image_px"),
-    "transformers": ("model_path", "device", "dtype", "max_new_tokens", "max_pixels", "min_pixels", "image_px"),
-}
-_WORKER_KEYS = ("backend", "deadline_s", "max_age_s", "period_s", "latency", "seed")
+# The profile keys of the worker; every other key is one of the backend's declared options.
+_WORKER_KEYS = WORKER_KEYS
 
 _logged_defaults: set[str] = set()
 
@@ -172,8 +169,8 @@ class ReasonerProfile:
 
     @property
     def inline(self) -> bool:
-        """Fast offline backends run on the tick's thread (deterministic; a few ms)."""
-        return self.backend == "geometric"
+        """Whether the backend answers on the tick's thread (fast, deterministic: the geometric one)."""
+        return get_backend(self.backend, f"config reasoners.{self.name}").inline
 
 
 def _positive(profile: Mapping[str, Any], key: str, default: float, where: str) -> float:
@@ -195,8 +192,11 @@ def resolve_profile(config: Mapping[str, Any] | None, name: str) -> ReasonerProf
             if name == "vlm" and name not in _logged_defaults:
                 _logged_defaults.add(name)
                 log.warning("no 'reasoners' in the run config: reasoner 'vlm' resolves to 'offline' (geometric)")
+            spec = get_backend(FALLBACK_BACKEND, f"reasoner profile '{name}'")
+            defaults = spec.options({}, f"reasoner profile '{name}'")
             return ReasonerProfile(
-                name=name, backend="geometric", deadline_s=1.0, period_s=0.5,
+                name=name, backend=FALLBACK_BACKEND, deadline_s=spec.default_deadline_s(defaults),
+                period_s=spec.default_period_s(defaults),
                 resolved_from=None if name != "vlm" else "offline (no reasoners config)",
             )
         raise ConfigError(f"reasoner profile '{name}' is not defined: the run config has no 'reasoners' section")
@@ -212,30 +212,12 @@ def resolve_profile(config: Mapping[str, Any] | None, name: str) -> ReasonerProf
         # The type, not the value: a key pasted here by mistake must not reach a log.
         raise ConfigError(f"{where}: must be a mapping, got {type(profile).__name__}")
     backend = profile.get("backend")
-    if backend not in BACKENDS:
-        raise ConfigError(f"{where}: backend must be one of {list(BACKENDS)}, got {backend!r}")
-    allowed = set(_BACKEND_KEYS[backend]) | set(_WORKER_KEYS)
-    unknown = sorted(set(profile) - allowed)
-    if unknown:
-        raise ConfigError(f"{where}: unknown keys {unknown} for backend {backend}; allowed: {sorted(allowed)}")
-    options = {k: v for k, v in profile.items() if k in _BACKEND_KEYS[backend]}
-    if backend in ("openai", "gemini") and not options.get("model"):
-        raise ConfigError(f"{where}: backend {backend} needs 'model'")
-    if backend == "transformers" and not options.get("model_path"):
-        raise ConfigError(f"{where}: backend transformers needs 'model_path' (a local directory)")
-    if backend == "geometric" and not isinstance(options.get("params", {}), Mapping):
-        raise ConfigError(f"{where}: params must be a mapping")
+    spec = get_backend(backend, where)
+    given = {k: v for k, v in profile.items() if k not in _WORKER_KEYS}
+    options = spec.checked_values(given, where, also_allowed=_WORKER_KEYS)
+    declared = spec.options(options, where)
     latency = LatencyModel.from_config(profile["latency"], where) if "latency" in profile else None
-    if backend in ("openai", "gemini"):
-        timeout = _positive(profile, "timeout_s", 2.5, where)
-        retries = profile.get("max_retries", 1 if backend == "openai" else 0)
-        if retries not in (0, 1) or isinstance(retries, bool):
-            raise ConfigError(f"{where}: max_retries must be 0 or 1, got {retries!r}")
-        default_deadline = timeout * (1 + retries) + 0.5
-    elif backend == "transformers":
-        default_deadline = 6.0
-    else:
-        default_deadline = 1.0
+    default_deadline = spec.default_deadline_s(declared)
     if latency is not None:
         # Leave room above the modelled mean, or every modelled answer would be "late".
         default_deadline = max(default_deadline, 3.0 * latency.mean + 0.5)
@@ -244,39 +226,27 @@ def resolve_profile(config: Mapping[str, Any] | None, name: str) -> ReasonerProf
         raise ConfigError(f"{where}: seed must be an integer, got {seed!r}")
     return ReasonerProfile(
         name=name,
-        backend=backend,
+        backend=spec.name,
         options=options,
         latency=latency,
         deadline_s=_positive(profile, "deadline_s", default_deadline, where),
         max_age_s=_positive(profile, "max_age_s", 5.0, where),
-        period_s=_positive(profile, "period_s", 0.5 if backend == "geometric" else 1.0, where),
+        period_s=_positive(profile, "period_s", spec.default_period_s(declared), where),
         seed=seed,
     )
 
 
 def build_reasoner(profile: ReasonerProfile) -> Any:
-    """Construct the profile's reasoner (a Reasoner); backends' SDKs are imported only here."""
-    opts = dict(profile.options)
-    if profile.backend == "geometric":
-        from bt_companion.reasoning.geometric import GeometricReasoner
+    """Construct the profile's reasoner (a Reasoner); backends' SDKs are imported only here.
 
-        return GeometricReasoner(**dict(opts.get("params", {})))
-    from bt_companion.reasoning.vlm import VlmReasoner
+    The options are checked against the backend's declaration again, so a profile made in
+    code (not by :func:`resolve_profile`) is held to the same rules.
+    """
+    where = f"config reasoners.{profile.name}"
+    spec = get_backend(profile.backend, where)
+    return spec.build(spec.options(profile.options, where, also_allowed=_WORKER_KEYS), profile)
 
-    image_px = opts.pop("image_px", 768)
-    if isinstance(image_px, bool) or not isinstance(image_px, int) or not 64 <= image_px <= 4096:
-        raise ConfigError(f"reasoner profile '{profile.name}': image_px must be an integer in 64..4096, "
-                          f"got {type(image_px).__name__}")
-    if profile.backend == "openai":
-        from bt_companion.reasoning.openai_backend import OpenAIBackend
 
-        backend: Any = OpenAIBackend(**opts)
-    elif profile.backend == "gemini":
-        from bt_companion.reasoning.gemini_backend import GeminiBackend
-
-        backend = GeminiBackend(**opts)
-    else:
-        from bt_companion.reasoning.transformers_backend import TransformersBackend
-
-        backend = TransformersBackend(**opts)
-    return VlmReasoner(backend, name=f"{profile.name}({backend.name})", image_px=image_px)
+def fallback_profile() -> ReasonerProfile:
+    """The profile of every service's fallback: the geometric reasoner with its defaults."""
+    return ReasonerProfile(name="fallback", backend=FALLBACK_BACKEND)

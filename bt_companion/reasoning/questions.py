@@ -13,15 +13,13 @@ from typing import Any
 
 import numpy as np
 
-from bt_companion.model import Cell, Group, Scene
+from bt_companion.model import STANDING_SPEED_MPS, Cell, Group, Scene
 from bt_companion.reasoning.asking import AskConfig, Choice, Question, Rejected
 from bt_companion.reasoning.base import CellAnswer, GroupAnswer
 from bt_companion.reasoning.parse import AnswerRejected, check_cell
 from bt_companion.reasoning.worker import Delivered
 from bt_companion.settings import check_settings, setting
 from bt_companion.space import InteractionSpace
-
-STANDING_SPEED_MPS = 0.2  # a group slower than this stands: it has no heading to face
 
 
 # -- who is the group --------------------------------------------------------------------------

@@ -49,7 +49,7 @@ class ReasonerService:
             self.fallback = self.reasoner
         else:
             self.fallback = build_reasoner(fallback_profile())
-        common = {
+        common: dict[str, Any] = {
             "deadline_s": profile.deadline_s,
             "max_age_s": profile.max_age_s,
             "latency": profile.latency,

@@ -16,11 +16,14 @@ from __future__ import annotations
 import io
 import logging
 import threading
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, ClassVar
 
 from bt_companion.errors import ConfigError
-from bt_companion.reasoning.vlm import TransportError, VlmRequest
+from bt_companion.reasoning.backends import REQUIRED
+from bt_companion.reasoning.vlm import TransportError, VlmOptions, VlmReasonerBackend, VlmRequest
+from bt_companion.settings import setting
 
 log = logging.getLogger(__name__)
 
@@ -37,6 +40,30 @@ def qwen_chat_prompt(system: str, user: str, n_image_tokens: int) -> str:
         f"<|im_start|>user\n{image}{user}<|im_end|>\n"
         "<|im_start|>assistant\n"
     )
+
+
+@dataclass(frozen=True)
+class TransformersOptions(VlmOptions):
+    """A profile's options for ``backend: transformers``."""
+
+    model_path: str = setting(REQUIRED, "a local directory with the Qwen2.5-VL checkpoint; nothing is downloaded")
+    device: str = setting("auto", "torch device (cuda, cuda:1, cpu); auto: CUDA when present")
+    dtype: str = setting("auto", "torch dtype (bfloat16, float16, float32); auto: bfloat16 on CUDA, else float32")
+    max_new_tokens: int = setting(512, "longest answer (tokens)", minimum=1)
+    max_pixels: int = setting(28 * 28 * 1024, "largest image in the vision encoder (pixels)", minimum=1)
+    min_pixels: int = setting(56 * 56, "smallest image in the vision encoder (pixels)", minimum=1)
+
+
+class TransformersReasonerBackend(VlmReasonerBackend):
+    """A local Qwen2.5-VL checkpoint run with transformers (on a GPU when present)."""
+
+    Options: ClassVar[type] = TransformersOptions
+
+    def default_deadline_s(self, options: Any) -> float:
+        return 6.0
+
+    def client(self, options: Any) -> TransformersBackend:
+        return TransformersBackend(**self.client_options(options))
 
 
 class TransformersBackend:
@@ -86,9 +113,10 @@ class TransformersBackend:
         except OSError:
             # A checkpoint saved without preprocessor_config.json: Qwen's defaults are the right ones.
             self.image_processor = Qwen2VLImageProcessorPil(**image_kwargs)
-        self.model = Qwen2_5_VLForConditionalGeneration.from_pretrained(
+        model: Any = Qwen2_5_VLForConditionalGeneration.from_pretrained(
             str(path), local_files_only=True, dtype=torch_dtype
-        ).to(device)
+        )
+        self.model = model.to(device)
         self.model.eval()
         for token in (IMAGE_TOKEN, VISION_START, VISION_END, "<|im_start|>", "<|im_end|>"):
             if self.tokenizer.convert_tokens_to_ids(token) in (None, self.tokenizer.unk_token_id):
@@ -136,4 +164,4 @@ class TransformersBackend:
         except (RuntimeError, ValueError) as exc:  # CUDA OOM, shape errors: no answer this time
             raise TransportError(f"generate failed: {type(exc).__name__}: {str(exc)[:200]}") from None
         new = out[0, inputs["input_ids"].shape[1]:]
-        return self.tokenizer.decode(new, skip_special_tokens=True)
+        return str(self.tokenizer.decode(new, skip_special_tokens=True))

@@ -14,19 +14,22 @@ from __future__ import annotations
 import logging
 import threading
 from collections import deque
-from dataclasses import dataclass
-from typing import TYPE_CHECKING, Protocol
+from dataclasses import dataclass, fields
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol
 
 import numpy as np
 
 from bt_companion.clock import Clock, WallClock
 from bt_companion.model import Cell, Group, Scene
 from bt_companion.reasoning import render
+from bt_companion.reasoning.backends import ReasonerBackend
 from bt_companion.reasoning.base import CellAnswer, GroupAnswer
 from bt_companion.reasoning.parse import AnswerRejected, RejectionCounter, parse_cell, parse_group
 from bt_companion.reasoning.prompts import format_ids, load_prompt
+from bt_companion.settings import setting
 
 if TYPE_CHECKING:
+    from bt_companion.reasoning.profiles import ReasonerProfile
     from bt_companion.space import InteractionSpace
 
 log = logging.getLogger(__name__)
@@ -47,7 +50,7 @@ class VlmRequest:
     user: str
     image_png: bytes
     schema_name: str
-    schema: dict
+    schema: dict[str, Any]
 
 
 class VlmBackend(Protocol):
@@ -58,9 +61,9 @@ class VlmBackend(Protocol):
     def complete(self, request: VlmRequest) -> str: ...
 
 
-def group_schema(live_ids: list[int]) -> dict:
+def group_schema(live_ids: list[int]) -> dict[str, Any]:
     """JSON schema of the group answer; ``reasoning`` first so the model thinks before answering."""
-    items: dict = {"type": "integer"}
+    items: dict[str, Any] = {"type": "integer"}
     if live_ids:
         items["enum"] = sorted(live_ids)
     return {
@@ -74,7 +77,7 @@ def group_schema(live_ids: list[int]) -> dict:
     }
 
 
-def cell_schema(n_rows: int, n_cols: int) -> dict:
+def cell_schema(n_rows: int, n_cols: int) -> dict[str, Any]:
     """JSON schema of the cell answer, with the grid's bounds as limits."""
     return {
         "type": "object",
@@ -201,3 +204,34 @@ class VlmReasoner:
         with self._trail_lock:
             rows = [p for p in self._robot_trail if t - self.trail_s <= p[0] <= t]
         return np.array(rows, dtype=float).reshape(-1, 3)
+
+
+# -- the shape of a VLM backend (bt_companion.reasoning.backends) -------------------------------
+@dataclass(frozen=True)
+class VlmOptions:
+    """The options every VLM backend takes besides its client's own."""
+
+    image_px: int = setting(768, "side of the pictures sent to the model (pixels)", minimum=64, maximum=4096)
+
+
+class VlmReasonerBackend(ReasonerBackend):
+    """A backend whose Reasoner is a :class:`VlmReasoner` around a client (:class:`VlmBackend`).
+
+    Subclasses declare ``Options`` (a subclass of :class:`VlmOptions`) and :meth:`client`,
+    which makes the client from the options; the SDK is imported there, not at import time.
+    """
+
+    Options: ClassVar[type] = VlmOptions
+
+    def client(self, options: Any) -> VlmBackend:
+        raise NotImplementedError(f"VLM backend {type(self).__name__} does not define client()")
+
+    @staticmethod
+    def client_options(options: Any) -> dict[str, Any]:
+        """The options as keyword arguments for the client: all but the :class:`VlmOptions` ones."""
+        own = {f.name for f in fields(VlmOptions)}
+        return {f.name: getattr(options, f.name) for f in fields(options) if f.name not in own}
+
+    def build(self, options: Any, profile: ReasonerProfile) -> VlmReasoner:
+        client = self.client(options)
+        return VlmReasoner(client, name=f"{profile.name}({client.name})", image_px=options.image_px)
