@@ -9,7 +9,8 @@ import py_trees
 from py_trees.ports import PortInformation
 
 from bt_companion.model import Group, MembershipChange
-from bt_companion.tree.skill import Param, Skill
+from bt_companion.reasoning.membership import MembershipConfig, MembershipMonitor
+from bt_companion.tree.skill import Skill, config_from, params_from
 
 Status = py_trees.common.Status
 log = logging.getLogger(__name__)
@@ -23,7 +24,7 @@ class CheckMembershipChange(Skill):
     is when the change was first seen, not when it was confirmed. Each confirmed change
     bumps ``requery``: IdentifyGroup asks its reasoner again at once and SelectCell asks for
     a new cell for the new formation. Always SUCCESS (a condition-free observer); FAILURE
-    only before any group exists.
+    only before any group exists. The rules are ``reasoning.membership.MembershipMonitor``.
     """
 
     INPUT_PORTS = {
@@ -37,59 +38,29 @@ class CheckMembershipChange(Skill):
         "requery": PortInformation(data_type=int, required=False,
                                    description="bumped on every confirmed change"),
     }
-    PARAMETERS = {
-        "confirm_s": Param(float, default=0.5, minimum=0.0,
-                           description="a change must persist this long before it is reported"),
-    }
+    PARAMETERS = params_from(MembershipConfig)
 
     def __init__(self, name: str | None = None, **params: Any) -> None:
         super().__init__(name=name, **params)
-        self._confirmed: frozenset[int] | None = None
-        self._candidate: frozenset[int] | None = None
-        self._candidate_t = 0.0
-        self._events: list[MembershipChange] = []
-        self._requery = 0
+        self._monitor = MembershipMonitor(config_from(MembershipConfig, self.params))
 
     def update(self) -> Status:
         group = self.read_input("group")
         if group is None:
             self.feedback_message = "no group yet"
             return Status.FAILURE
-        now = self.clock.now()
-        members = frozenset(group.members)
-        if self._confirmed is None:
-            self._confirmed = members
-            self._set_output("events", ())
-            self._set_output("requery", self._requery)
-            self.feedback_message = f"group {sorted(members)}"
-            return Status.SUCCESS
-        if members == self._confirmed:
-            self._candidate = None
-        else:
-            if members != self._candidate:
-                self._candidate, self._candidate_t = members, now
-            if now - self._candidate_t >= self.params.confirm_s - 1e-9:
-                self._confirm(members, self._candidate_t)
-        self._set_output("events", tuple(self._events))
-        self._set_output("requery", self._requery)
-        if self._events:
-            last = self._events[-1]
+        monitor = self._monitor
+        for change in monitor.update(frozenset(group.members), self.clock.now()):
+            self._set_output("change", change)
+            log.info("membership change at %.2f s: %s %s", change.t, change.kind, sorted(change.ids))
+        self._set_output("events", tuple(monitor.events))
+        self._set_output("requery", monitor.requery)
+        if monitor.events:
+            last = monitor.events[-1]
             self.feedback_message = f"last change: {last.kind} {sorted(last.ids)} at {last.t:.1f} s"
+        else:
+            self.feedback_message = f"group {sorted(group.members)}"
         return Status.SUCCESS
-
-    def _confirm(self, members: frozenset[int], t: float) -> None:
-        assert self._confirmed is not None
-        left = self._confirmed - members
-        joined = members - self._confirmed
-        for kind, ids in (("left", left), ("joined", joined)):
-            if ids:
-                change = MembershipChange(kind=kind, ids=frozenset(ids), t=t)
-                self._events.append(change)
-                self._set_output("change", change)
-                log.info("membership change at %.2f s: %s %s", t, kind, sorted(ids))
-        self._confirmed = members
-        self._candidate = None
-        self._requery += 1
 
 
 __all__ = ["CheckMembershipChange"]
