@@ -60,6 +60,25 @@ class SettingInfo:
         return None
 
 
+def describe_declaration(type_name: str, description: str, default: Any, required: bool, nullable: bool,
+                         limits: Any) -> dict[str, Any]:
+    """A declaration as plain data (for listings and schemas): skill Params and backend options alike.
+
+    ``limits`` is anything with ``choices``, ``minimum``, ``maximum`` and ``above`` attributes
+    (a ``SettingInfo`` or a ``Param``).
+    """
+    out: dict[str, Any] = {"type": type_name, "description": description, "required": required}
+    if not required:
+        out["default"] = default
+    for key in ("choices", "minimum", "maximum", "above"):
+        value = getattr(limits, key)
+        if value is not None:
+            out[key] = list(value) if key == "choices" else value
+    if nullable:
+        out["nullable"] = True
+    return out
+
+
 def setting(
     default: Any,
     description: str,
@@ -134,4 +153,4 @@ def _plain(hint: Any) -> type:
     return hint if isinstance(hint, type) else object
 
 
-__all__ = ["DeclaredSetting", "SettingInfo", "check_settings", "declared_settings", "setting"]
+__all__ = ["DeclaredSetting", "SettingInfo", "check_settings", "declared_settings", "describe_declaration", "setting"]

@@ -42,7 +42,8 @@ from importlib import metadata
 from typing import TYPE_CHECKING, Any, ClassVar
 
 from bt_companion.errors import ConfigError, did_you_mean
-from bt_companion.settings import DeclaredSetting, declared_settings
+from bt_companion.plugins import Provider, load_entry_point, scan_entry_points
+from bt_companion.settings import DeclaredSetting, declared_settings, describe_declaration
 
 if TYPE_CHECKING:
     from bt_companion.reasoning.profiles import ReasonerProfile
@@ -224,67 +225,32 @@ def check_value(decl: DeclaredSetting, value: Any, where: str) -> Any:
 
 
 def describe_option(decl: DeclaredSetting) -> dict[str, Any]:
-    info = decl.info
     required = decl.default is REQUIRED
-    out: dict[str, Any] = {"type": getattr(decl.base_type, "__name__", str(decl.base_type)),
-                           "description": info.description, "required": required}
-    if not required:
-        out["default"] = decl.default
-    for key in ("choices", "minimum", "maximum", "above"):
-        value = getattr(info, key)
-        if value is not None:
-            out[key] = list(value) if key == "choices" else value
-    if decl.nullable:
-        out["nullable"] = True
-    return out
+    return describe_declaration(getattr(decl.base_type, "__name__", str(decl.base_type)), decl.info.description,
+                                decl.default, required, decl.nullable, decl.info)
 
 
 # -- the registry ------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class BackendProvider:
-    """Where a backend name comes from: the entry point's target and its distribution."""
-
-    name: str
-    target: str
-    distribution: str
-
-    def describe(self) -> str:
-        return f"'{self.target}' (package {self.distribution})"
+BackendProvider = Provider
 
 
 @dataclass
 class BackendRegistry:
     """Backend names -> providers, with the declarations loaded on first use."""
 
-    providers: dict[str, BackendProvider]
+    providers: dict[str, Provider]
     _entry_points: dict[str, metadata.EntryPoint] = field(default_factory=dict, repr=False)
     _loaded: dict[str, ReasonerBackend] = field(default_factory=dict, repr=False)
 
     @classmethod
     def from_entry_points(cls, group: str = ENTRY_POINT_GROUP) -> BackendRegistry:
-        providers: dict[str, BackendProvider] = {}
-        eps: dict[str, metadata.EntryPoint] = {}
-        for ep in metadata.entry_points(group=group):
-            dist = ep.dist.name if ep.dist is not None else "<unknown>"
-            provider = BackendProvider(ep.name, ep.value, dist)
-            existing = providers.get(ep.name)
-            if existing is not None:
-                if existing.target == provider.target:
-                    continue  # the same package seen twice on sys.path (editable + colcon)
-                raise BackendError(
-                    f"reasoner backend '{ep.name}' is provided twice: by {existing.describe()} "
-                    f"and by {provider.describe()}; uninstall one or rename its entry point"
-                )
-            providers[ep.name] = provider
-            eps[ep.name] = ep
+        providers, eps = scan_entry_points(group, kind="reasoner backend", error=BackendError)
         return cls(providers=providers, _entry_points=eps)
 
     @classmethod
     def from_classes(cls, classes: Mapping[str, type[ReasonerBackend]]) -> BackendRegistry:
         """A registry of given classes (tests, embedding) without entry points."""
-        registry = cls(providers={
-            k: BackendProvider(k, f"{c.__module__}:{c.__qualname__}", "<in-process>") for k, c in classes.items()
-        })
+        registry = cls(providers={k: Provider.in_process(k, c) for k, c in classes.items()})
         for name, backend_cls in classes.items():
             registry._loaded[name] = _instantiate(name, backend_cls, registry.providers[name])
         return registry
@@ -309,18 +275,13 @@ class BackendRegistry:
             hint = did_you_mean(name, self.providers) if isinstance(name, str) else ""
             raise ConfigError(f"{where}: backend must be one of {self.names()} (installed), got {shown}{hint}")
         provider = self.providers[name]
-        try:
-            loaded: Any = self._entry_points[name].load()
-        except Exception as exc:  # a plugin's import error is its bug, reported with its name
-            raise BackendError(
-                f"reasoner backend '{name}' from {provider.describe()} failed to import: {type(exc).__name__}: {exc}"
-            ) from None
+        loaded: Any = load_entry_point(self._entry_points[name], provider, kind="reasoner backend", error=BackendError)
         backend = _instantiate(name, loaded, provider)
         self._loaded[name] = backend
         return backend
 
 
-def _instantiate(name: str, loaded: Any, provider: BackendProvider) -> ReasonerBackend:
+def _instantiate(name: str, loaded: Any, provider: Provider) -> ReasonerBackend:
     """One instance of a backend class, after checking its declaration."""
     what = f"reasoner backend '{name}' from {provider.describe()}"
     if not (isinstance(loaded, type) and issubclass(loaded, ReasonerBackend)):

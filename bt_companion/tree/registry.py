@@ -15,6 +15,7 @@ from typing import Any
 from py_trees.ports import PortInformation
 
 from bt_companion.errors import UserError
+from bt_companion.plugins import Provider, load_entry_point, scan_entry_points
 from bt_companion.tree.skill import Param, Skill, did_you_mean
 
 ENTRY_POINT_GROUP = "bt_companion.skills"
@@ -24,53 +25,26 @@ class RegistryError(UserError):
     """Two providers claim one skill id, or a plugin cannot be imported."""
 
 
-@dataclass(frozen=True)
-class SkillProvider:
-    """Where a skill id comes from: the entry point's target and its distribution."""
-
-    skill_id: str
-    target: str
-    distribution: str
-
-    def describe(self) -> str:
-        return f"'{self.target}' (package {self.distribution})"
+SkillProvider = Provider  # the name this module used before the shared plugins module
 
 
 @dataclass
 class SkillRegistry:
     """Skill ids -> providers, with the classes loaded on first use."""
 
-    providers: dict[str, SkillProvider]
+    providers: dict[str, Provider]
     _entry_points: dict[str, metadata.EntryPoint] = field(default_factory=dict, repr=False)
     _loaded: dict[str, type[Skill]] = field(default_factory=dict, repr=False)
 
     @classmethod
     def from_entry_points(cls, group: str = ENTRY_POINT_GROUP) -> SkillRegistry:
-        providers: dict[str, SkillProvider] = {}
-        eps: dict[str, metadata.EntryPoint] = {}
-        for ep in metadata.entry_points(group=group):
-            dist = ep.dist.name if ep.dist is not None else "<unknown>"
-            provider = SkillProvider(ep.name, ep.value, dist)
-            existing = providers.get(ep.name)
-            if existing is not None:
-                if existing.target == provider.target:
-                    continue  # the same package seen twice on sys.path (editable + colcon)
-                raise RegistryError(
-                    f"skill id '{ep.name}' is provided twice: by {existing.describe()} "
-                    f"and by {provider.describe()}; uninstall one or rename its entry point"
-                )
-            providers[ep.name] = provider
-            eps[ep.name] = ep
+        providers, eps = scan_entry_points(group, kind="skill id", error=RegistryError)
         return cls(providers=providers, _entry_points=eps)
 
     @classmethod
     def from_classes(cls, classes: dict[str, type[Skill]]) -> SkillRegistry:
         """A registry of given classes (tests, embedding) without entry points."""
-        registry = cls(
-            providers={
-                k: SkillProvider(k, f"{c.__module__}:{c.__qualname__}", "<in-process>") for k, c in classes.items()
-            }
-        )
+        registry = cls(providers={k: Provider.in_process(k, c) for k, c in classes.items()})
         registry._loaded.update(classes)
         return registry
 
@@ -90,12 +64,7 @@ class SkillRegistry:
         provider = self.providers.get(skill_id)
         if provider is None:
             raise RegistryError(f"unknown skill '{skill_id}'{self.suggestion(skill_id)}")
-        try:
-            loaded: Any = self._entry_points[skill_id].load()
-        except Exception as exc:  # a plugin's import error is its bug, reported with its name
-            raise RegistryError(
-                f"skill '{skill_id}' from {provider.describe()} failed to import: {type(exc).__name__}: {exc}"
-            ) from None
+        loaded: Any = load_entry_point(self._entry_points[skill_id], provider, kind="skill", error=RegistryError)
         if not (isinstance(loaded, type) and issubclass(loaded, Skill)):
             raise RegistryError(
                 f"skill '{skill_id}' from {provider.describe()} is not a bt_companion.tree.skill.Skill subclass"

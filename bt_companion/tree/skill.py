@@ -25,7 +25,7 @@ import py_trees
 from py_trees.ports import BehaviourWithPorts, PortInformation
 
 from bt_companion.errors import did_you_mean
-from bt_companion.settings import DeclaredSetting, declared_settings
+from bt_companion.settings import DeclaredSetting, declared_settings, describe_declaration
 from bt_companion.tree.context import Context
 
 
@@ -115,17 +115,8 @@ class Param:
 
     def describe(self) -> dict[str, Any]:
         """The declaration as plain data: what ``bt-companion skills`` prints and the schema maps."""
-        out: dict[str, Any] = {"type": self.type.__name__, "description": self.description,
-                               "required": self.required}
-        if not self.required:
-            out["default"] = self.default
-        for key in ("choices", "minimum", "maximum", "above"):
-            value = getattr(self, key)
-            if value is not None:
-                out[key] = list(value) if key == "choices" else value
-        if self.nullable:
-            out["nullable"] = True
-        return out
+        return describe_declaration(self.type.__name__, self.description, self.default, self.required,
+                                    self.nullable, self)
 
 
 _PARAM_TYPES = (bool, int, float, str, list, dict)
