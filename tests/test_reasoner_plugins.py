@@ -6,12 +6,12 @@ import json
 import os
 import subprocess
 import sys
-import textwrap
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, ClassVar
 
 import pytest
+from plugin_helpers import make_plugin_package, pip_install_into
 
 from bt_companion.errors import ConfigError
 from bt_companion.reasoning.backends import BackendError, BackendRegistry, ReasonerBackend
@@ -62,34 +62,14 @@ class EchoBackend(ReasonerBackend):
 
 
 def _make_plugin(root: Path, dist: str, module: str, backend_name: str) -> Path:
-    pkg = root / dist
-    (pkg / module).mkdir(parents=True)
-    (pkg / module / "__init__.py").write_text(ECHO)
-    (pkg / "pyproject.toml").write_text(textwrap.dedent(f'''
-        [build-system]
-        requires = ["setuptools>=68"]
-        build-backend = "setuptools.build_meta"
-        [project]
-        name = "{dist}"
-        version = "0.0.1"
-        [project.entry-points."bt_companion.reasoners"]
-        {backend_name} = "{module}:EchoBackend"
-        [tool.setuptools]
-        packages = ["{module}"]
-    '''))
-    return pkg
-
-
-def _pip_install(pkg: Path, target: Path) -> None:
-    subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation",
-                    "--no-index", "--target", str(target), str(pkg)], check=True, capture_output=True)
+    return make_plugin_package(root, dist, module, ECHO, "bt_companion.reasoners", backend_name, "EchoBackend")
 
 
 @pytest.fixture(scope="module")
 def plugin_site(tmp_path_factory: pytest.TempPathFactory) -> Path:
     root = tmp_path_factory.mktemp("reasoner_plugins")
     site = root / "site"
-    _pip_install(_make_plugin(root, "bt-echo-reasoner", "bt_echo_reasoner", "echo"), site)
+    pip_install_into(_make_plugin(root, "bt-echo-reasoner", "bt_echo_reasoner", "echo"), site)
     return site
 
 
@@ -159,6 +139,7 @@ print(json.dumps(out))
 '''
 
 
+@pytest.mark.slow
 def test_backend_from_separately_installed_package_resolves_answers_and_checks_options(
     plugin_site: Path, tmp_path: Path
 ) -> None:
@@ -187,6 +168,7 @@ def test_backend_from_separately_installed_package_resolves_answers_and_checks_o
     assert out["sdks"] == []  # finding backends imports no VLM SDK
 
 
+@pytest.mark.slow
 def test_cli_lists_plugin_backend_with_its_options(plugin_site: Path) -> None:
     env = {**os.environ, "PYTHONPATH": str(plugin_site)}
     listed = subprocess.run([str(BIN / "bt-companion"), "reasoners", "--json"], env=env,
@@ -202,11 +184,12 @@ def test_cli_lists_plugin_backend_with_its_options(plugin_site: Path) -> None:
     assert backends["openai"]["options"]["model"]["required"] is True
 
 
+@pytest.mark.slow
 def test_two_providers_of_one_backend_name_is_an_error_naming_both(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     site = tmp_path / "site"
-    _pip_install(_make_plugin(tmp_path, "bt-geometric-clash", "bt_geometric_clash", "geometric"), site)
+    pip_install_into(_make_plugin(tmp_path, "bt-geometric-clash", "bt_geometric_clash", "geometric"), site)
     monkeypatch.syspath_prepend(str(site))
     with pytest.raises(BackendError) as info:
         BackendRegistry.from_entry_points()
@@ -218,9 +201,10 @@ def test_two_providers_of_one_backend_name_is_an_error_naming_both(
     assert isinstance(info.value, ConfigError)  # reported in one line like any config error
 
 
+@pytest.mark.slow
 def test_cli_reports_duplicate_backend_in_one_line(tmp_path: Path) -> None:
     site = tmp_path / "site"
-    _pip_install(_make_plugin(tmp_path, "bt-openai-clash", "bt_openai_clash", "openai"), site)
+    pip_install_into(_make_plugin(tmp_path, "bt-openai-clash", "bt_openai_clash", "openai"), site)
     env = {**os.environ, "PYTHONPATH": str(site)}
     out = subprocess.run([str(BIN / "bt-companion"), "reasoners"], env=env, capture_output=True, text=True)
     assert out.returncode == 2

@@ -10,16 +10,16 @@ import textwrap
 from pathlib import Path
 
 import pytest
+from plugin_helpers import make_plugin_package, pip_install_into
 
 from bt_companion.tree.registry import RegistryError, SkillRegistry
+
+pytestmark = pytest.mark.slow
 
 BIN = Path(sys.executable).parent
 
 
-def _make_plugin(root: Path, dist: str, module: str, skill_id: str) -> Path:
-    pkg = root / dist
-    (pkg / module).mkdir(parents=True)
-    (pkg / module / "__init__.py").write_text(textwrap.dedent('''
+HELLO = textwrap.dedent('''
         from py_trees.common import Status
         from bt_companion.tree.skill import Param, Skill
 
@@ -32,32 +32,18 @@ def _make_plugin(root: Path, dist: str, module: str, skill_id: str) -> Path:
             def update(self):
                 self.feedback_message = self.params.greeting
                 return Status.SUCCESS
-    '''))
-    (pkg / "pyproject.toml").write_text(textwrap.dedent(f'''
-        [build-system]
-        requires = ["setuptools>=68"]
-        build-backend = "setuptools.build_meta"
-        [project]
-        name = "{dist}"
-        version = "0.0.1"
-        [project.entry-points."bt_companion.skills"]
-        {skill_id} = "{module}:Hello"
-        [tool.setuptools]
-        packages = ["{module}"]
-    '''))
-    return pkg
+    ''')
 
 
-def _pip_install(pkg: Path, target: Path) -> None:
-    subprocess.run([sys.executable, "-m", "pip", "install", "-q", "--no-deps", "--no-build-isolation",
-                    "--no-index", "--target", str(target), str(pkg)], check=True, capture_output=True)
+def _make_plugin(root: Path, dist: str, module: str, skill_id: str) -> Path:
+    return make_plugin_package(root, dist, module, HELLO, "bt_companion.skills", skill_id, "Hello")
 
 
 @pytest.fixture(scope="module")
 def plugin_site(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("plugins")
     site = root / "site"
-    _pip_install(_make_plugin(root, "bt-hello-plugin", "bt_hello", "Hello"), site)
+    pip_install_into(_make_plugin(root, "bt-hello-plugin", "bt_hello", "Hello"), site)
     return site
 
 
@@ -83,7 +69,7 @@ def test_plugin_from_separately_installed_package_is_listed_and_loads(plugin_sit
 
 def test_two_providers_of_one_id_is_an_error_naming_both(tmp_path, monkeypatch):
     site = tmp_path / "site"
-    _pip_install(_make_plugin(tmp_path, "bt-stop-clash", "bt_stop_clash", "Stop"), site)
+    pip_install_into(_make_plugin(tmp_path, "bt-stop-clash", "bt_stop_clash", "Stop"), site)
     monkeypatch.syspath_prepend(str(site))
     with pytest.raises(RegistryError) as info:
         SkillRegistry.from_entry_points()
@@ -95,7 +81,7 @@ def test_two_providers_of_one_id_is_an_error_naming_both(tmp_path, monkeypatch):
 
 def test_cli_reports_duplicate_in_one_line(tmp_path):
     site = tmp_path / "site"
-    _pip_install(_make_plugin(tmp_path, "bt-stop-clash2", "bt_stop_clash2", "Stop"), site)
+    pip_install_into(_make_plugin(tmp_path, "bt-stop-clash2", "bt_stop_clash2", "Stop"), site)
     env = {**os.environ, "PYTHONPATH": str(site)}
     out = subprocess.run([str(BIN / "bt-companion"), "skills"], env=env, capture_output=True, text=True)
     assert out.returncode == 2
