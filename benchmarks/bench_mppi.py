@@ -122,7 +122,7 @@ def check_identical(cfg: MPPIConfig, limits: MotionLimits, device: torch.device)
     ours.U.copy_(u_before)
     ours.command(robot, goal, tracks, costmap)  # first call: v0 = measured, no shift
     a = ours._last[0].permute(1, 2, 0).contiguous()  # (K, T, 3) as pytorch_mppi holds them
-    our_cost = ours._last[1].double().cpu() + ours._cost_offset(goal)  # constants left out of the sums
+    our_cost = ours._last[1].double().cpu() + ours._cost_offset()  # constants left out of the sums
     mppi, state = make_pytorch_mppi(cfg, limits, robot, goal, tracks, costmap, device)
     mppi.U = u_before.T.contiguous()
     mppi.state = state

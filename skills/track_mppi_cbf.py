@@ -3,19 +3,49 @@
 from __future__ import annotations
 
 import math
+import re
+from dataclasses import replace
+from types import SimpleNamespace
+from typing import Any
 
 import numpy as np
 import py_trees
 from py_trees.ports import PortInformation
 
-from bt_companion.control.costmap import CostmapConfig, LocalCostmap
+from bt_companion.control.costmap import CostmapConfig, LocalCostmap, inflation_radius_for
 from bt_companion.control.motion import MotionLimits
-from bt_companion.control.mppi import MPPICBF, ControlResult, MPPIConfig
+from bt_companion.control.mppi import MPPICBF, ControlResult, MPPIConfig, resolve_device
+from bt_companion.errors import ConfigError
 from bt_companion.model import Goal, RobotState, VelocityCommand
+from bt_companion.settings import declared_settings
 from bt_companion.tree.context import Context
-from bt_companion.tree.skill import Param, Skill
+from bt_companion.tree.skill import Param, ParamError, Skill, config_from, params_from
 
 Status = py_trees.common.Status
+
+# MPPIConfig fields exposed under their own names
+_MPPI_FIELDS = ("samples", "horizon", "dt", "temperature", "w_x", "w_y", "w_yaw", "w_o", "tau", "w_cbf",
+                "cbf_gamma", "person_radius", "tracking_frame")
+# (config class, field) -> the skill parameter that sets it, where the names differ
+_PARAM_OF = {
+    ("MotionLimits", "ax_max"): "a_max", ("MotionLimits", "ay_max"): "a_max",
+    ("CostmapConfig", "size_m"): "costmap_size_m", ("CostmapConfig", "resolution_m"): "costmap_resolution_m",
+    ("CostmapConfig", "inflation_radius_m"): "robot_radius_m",  # derived: inflation_radius_for
+}
+_FIELD_RE = re.compile(r"\b(MPPIConfig|MotionLimits|CostmapConfig)\.(\w+)")
+
+
+def _as_param_error(exc: ValueError) -> ParamError:
+    """A core config's ValueError in the tree's terms: ``Cls.field`` becomes ``parameter 'name'``."""
+    names: list[str] = []
+
+    def sub(m: re.Match[str]) -> str:
+        name = _PARAM_OF.get((m.group(1), m.group(2)), m.group(2))
+        names.append(name)
+        return f"parameter '{name}'"
+
+    message = _FIELD_RE.sub(sub, str(exc))
+    return ParamError(message, key=names[0] if names else None)
 
 
 class TrackWithMPPICBF(Skill):
@@ -50,30 +80,16 @@ class TrackWithMPPICBF(Skill):
                                        description="why the robot was stopped; empty while tracking"),
     }
     PARAMETERS = {
-        "samples": Param(int, default=1000, minimum=2, maximum=65536, description="MPPI samples K"),
-        "horizon": Param(int, default=30, minimum=1, maximum=500, description="MPPI horizon T (steps)"),
-        "dt": Param(float, default=0.1, minimum=0.01, description="MPPI step (s); match the tick period"),
-        "temperature": Param(float, default=5.0, minimum=1e-6, description="MPPI temperature lambda"),
-        "w_x": Param(float, default=50.0, minimum=0.0, description="tracking weight along the goal's x"),
-        "w_y": Param(float, default=10.0, minimum=0.0, description="tracking weight along the goal's y"),
-        "w_yaw": Param(float, default=2.0, minimum=0.0, description="weight for facing the goal's yaw"),
-        "w_o": Param(float, default=10000.0, minimum=0.0, description="obstacle cost where costmap >= tau"),
-        "tau": Param(float, default=50.0, minimum=1.0, maximum=100.0, description="costmap threshold"),
-        "w_cbf": Param(float, default=2000.0, minimum=0.0, description="weight of the CBF violation cost"),
-        "cbf_gamma": Param(float, default=0.2, minimum=1e-3, maximum=1.0,
-                           description="CBF decay rate: h(x+) >= (1 - gamma) h(x)"),
-        "person_radius": Param(float, default=1.0, minimum=0.01, description="intimate-zone radius r (m)"),
-        "tracking_frame": Param(str, default="goal", choices=("goal", "odom"),
-                                description="frame of the w_x/w_y errors: the goal's yaw, or odom"),
-        "robot_radius_m": Param(float, default=0.4, minimum=0.05, description="costmap inflation radius"),
-        "costmap_size_m": Param(float, default=10.0, minimum=2.0, description="side of the local costmap"),
-        "costmap_resolution_m": Param(float, default=0.1, minimum=0.01, description="costmap cell size"),
-        "vx_max": Param(float, default=1.6, minimum=0.01, description="forward speed limit (m/s)"),
-        "vx_min": Param(float, default=-0.6, maximum=0.0, description="reverse speed limit (m/s, <= 0)"),
-        "vy_max": Param(float, default=1.0, minimum=0.01, description="lateral speed limit (m/s)"),
-        "wz_max": Param(float, default=1.5, minimum=0.01, description="yaw rate limit (rad/s)"),
-        "a_max": Param(float, default=2.0, minimum=0.01, description="linear acceleration limit (m/s^2)"),
-        "aw_max": Param(float, default=3.0, minimum=0.01, description="yaw acceleration limit (rad/s^2)"),
+        # the controller's own settings: name, default, range and description from MPPIConfig,
+        # MotionLimits and CostmapConfig (bt_companion.settings), so they exist once
+        **params_from(MPPIConfig, only=_MPPI_FIELDS),
+        **params_from(CostmapConfig, only=("robot_radius_m",)),
+        **params_from(CostmapConfig, only=("size_m", "resolution_m"), prefix="costmap_"),
+        **params_from(MotionLimits, only=("vx_max", "vx_min", "vy_max", "wz_max")),
+        "a_max": Param.from_setting(declared_settings(MotionLimits)["ax_max"],
+                                    description="linear acceleration limit (m/s^2), forward and lateral"),
+        **params_from(MotionLimits, only=("aw_max",)),
+        # the skill's own
         "goal_timeout_s": Param(float, default=2.0, minimum=0.0,
                                 description="stop when the goal is older than this (0: never stale)"),
         "state_timeout_s": Param(float, default=0.5, minimum=0.0,
@@ -82,43 +98,79 @@ class TrackWithMPPICBF(Skill):
                                      description="a goal farther than this is out of reach: stop"),
         "arrival_tolerance_m": Param(float, default=0.0, minimum=0.0,
                                      description="SUCCESS within this distance when slow (0: keep RUNNING)"),
+        # MPPIConfig fields whose tree form means more: '' = the run config's device, 0 threads = None
         "device": Param(str, default="", description="torch device: cpu, cuda, auto; '' = config control.device"),
-        "seed": Param(int, default=0, description="noise seed; the same seed gives the same commands"),
+        **params_from(MPPIConfig, only=("seed",)),
         "threads": Param(int, default=1, minimum=0,
                          description="torch threads while planning (0: leave torch's setting); 1 avoids "
                                      "OpenMP stalls on a shared CPU"),
-        "compile": Param(bool, default=False,
-                         description="torch.compile the batch at setup (tens of seconds) for faster ticks"),
+        **params_from(MPPIConfig, only=("compile",),
+                      overrides={"compile": {"description": "torch.compile the batch at setup (tens of "
+                                                            "seconds) for faster ticks"}}),
     }
+
+    def __init__(self, name: str | None = None, **params: Any) -> None:
+        super().__init__(name=name, **params)  # validate_params has built the core configs once already
+        self._config, self._limits, self._costmap_config = self._core_configs(self.params)
+        self._controller: MPPICBF | None = None
+        self._costmap: LocalCostmap | None = None
+        self._costmap_key: tuple | None = None
+        self.last_result: ControlResult | None = None
+
+    @classmethod
+    def validate_params(cls, given: dict[str, Any]) -> dict[str, Any]:
+        """The declared checks, then the core configs' own (cross-field, device): all at load time."""
+        values = super().validate_params(given)
+        cls._core_configs(SimpleNamespace(**values))
+        return values
+
+    @staticmethod
+    def _core_configs(p: Any) -> tuple[MPPIConfig, MotionLimits, CostmapConfig]:
+        """The controller's configs from the params; a ParamError names the parameter at fault.
+
+        An explicit ``device`` is resolved here (CUDA asked for but absent is a load error);
+        an empty one stands for the run config's ``control.device``, resolved in on_setup.
+        """
+        if p.device:
+            try:
+                resolve_device(p.device)
+            except ValueError as exc:
+                raise ParamError(f"parameter 'device': {exc}", key="device") from None
+        try:
+            # config_from takes every declared field the params hold under its name (or prefix + name)
+            config = config_from(MPPIConfig, p, device=p.device or "cpu", threads=p.threads or None)
+            limits = config_from(MotionLimits, p, ax_max=p.a_max, ay_max=p.a_max)
+            costmap = config_from(CostmapConfig, p, prefix="costmap_", robot_radius_m=p.robot_radius_m,
+                                  inflation_radius_m=inflation_radius_for(p.robot_radius_m))
+        except ValueError as exc:
+            raise _as_param_error(exc) from None
+        return config, limits, costmap
 
     def on_setup(self, context: Context) -> None:
         if context.io is None:
             raise RuntimeError(f"{self.name}: the run context has no robot io")
         self._io = context.io
-        p = self.params
-        device = p.device or str((context.config.get("control") or {}).get("device", "cpu"))
-        try:
-            config = MPPIConfig(
-                samples=p.samples, horizon=p.horizon, dt=p.dt, temperature=p.temperature,
-                w_x=p.w_x, w_y=p.w_y, w_yaw=p.w_yaw, w_o=p.w_o, tau=p.tau, w_cbf=p.w_cbf,
-                cbf_gamma=p.cbf_gamma, person_radius=p.person_radius, tracking_frame=p.tracking_frame,
-                seed=p.seed, device=device, compile=p.compile, threads=p.threads or None,
-            )
-            limits = MotionLimits(vx_max=p.vx_max, vx_min=p.vx_min, vy_max=p.vy_max, wz_max=p.wz_max,
-                                  ax_max=p.a_max, ay_max=p.a_max, aw_max=p.aw_max)
-            self._costmap_config = CostmapConfig(
-                size_m=p.costmap_size_m, resolution_m=p.costmap_resolution_m, robot_radius_m=p.robot_radius_m,
-                inflation_radius_m=max(1.0, p.robot_radius_m + 0.3),
-            )
-        except ValueError as exc:
-            raise RuntimeError(f"{self.name}: {exc}") from None
-        self._controller = MPPICBF(config, limits)
-        if p.compile:
+        config = self._config
+        if not self.params.device:
+            name = str((context.config.get("control") or {}).get("device", "cpu"))
+            try:
+                resolve_device(name)
+            except ValueError as exc:
+                raise ConfigError(f"{self.name}: run config control.device: {exc}") from None
+            config = replace(config, device=name)
+        self._controller = MPPICBF(config, self._limits)
+        if config.compile:
             seconds = self._controller.warm_up()  # compile now, not on the first tick
             self.logger.info(f"{self.name}: compiled the MPPI batch in {seconds:.1f} s")
-        self._costmap: LocalCostmap | None = None
-        self._costmap_key: tuple | None = None
-        self.last_result: ControlResult | None = None
+        self._costmap = None
+        self._costmap_key = None
+        self.last_result = None
+
+    @property
+    def controller(self) -> MPPICBF:
+        if self._controller is None:
+            raise RuntimeError(f"{self.name}: used before setup(context=...)")
+        return self._controller
 
     # -- tick ----------------------------------------------------------------------
     def update(self) -> Status:
@@ -137,10 +189,10 @@ class TrackWithMPPICBF(Skill):
         tracks = self._read("tracks") or ()
         try:
             costmap = self._local_costmap(robot, self._read("obstacles"))
-            problem = self._controller.goal_problem(robot, goal, costmap, p.max_goal_distance_m)
+            problem = self.controller.goal_problem(robot, goal, costmap, p.max_goal_distance_m)
             if problem is not None:
                 return self._stop(problem)
-            result = self._controller.command(robot, goal, tuple(tracks), costmap)
+            result = self.controller.command(robot, goal, tuple(tracks), costmap)
         except ValueError as exc:
             return self._stop(f"bad input: {exc}")
         self.last_result = result
@@ -162,7 +214,7 @@ class TrackWithMPPICBF(Skill):
         return Status.RUNNING
 
     def terminate(self, new_status: Status) -> None:
-        if new_status == Status.INVALID:
+        if new_status == Status.INVALID and self._controller is not None:
             # preempted: the warm start and the previous command no longer describe the robot
             self._controller.reset()
 
@@ -202,7 +254,7 @@ class TrackWithMPPICBF(Skill):
     def _stop(self, reason: str, shield_active: bool = False) -> Status:
         command = VelocityCommand.zero()
         self._io.command(command)
-        self._controller.reset()
+        self.controller.reset()
         self._set_output("command", command)
         self._set_output("shield_active", shield_active)
         self._set_output("best_trajectory", np.zeros((0, 3)))

@@ -14,7 +14,6 @@ from hypothesis import strategies as st
 from bt_companion.control.cbf import predict_people
 from bt_companion.control.closed_loop import Walker, run_loop
 from bt_companion.control.costmap import LocalCostmap
-from bt_companion.control.fused import batch_costs
 from bt_companion.control.motion import rollout_one
 from bt_companion.control.mppi import MPPICBF, MPPIConfig, resolve_device
 from bt_companion.model import Goal, RobotState, Track
@@ -50,7 +49,12 @@ def test_same_seed_same_commands_other_seed_other_commands():
     assert not np.allclose(a, c)
 
 
-@settings(max_examples=6, deadline=None, derandomize=True, suppress_health_check=[HealthCheck.too_slow])
+# a smaller controller for the property test: 200 closed loops must run in seconds
+PROP_CFG = MPPIConfig(samples=256, horizon=20)
+
+
+@settings(max_examples=200, deadline=None, derandomize=True, database=None,
+          suppress_health_check=[HealthCheck.too_slow])
 @given(
     cross_x=st.floats(1.0, 4.5),
     speed=st.floats(0.4, 1.4),
@@ -62,7 +66,7 @@ def test_cbf_condition_never_fails_against_a_crossing_person(cross_x, speed, ang
     # the person walks across the robot's straight path to the goal, reaching it near x = cross_x
     vel = (speed * math.sin(angle), -side * speed * math.cos(angle))
     start = (cross_x - 3.0 * vel[0] / speed, side * 3.0)
-    log = run_loop(MPPICBF(replace(CFG, seed=seed)), (0.0, 0.0, 0.0), Goal(6.0, 0.0, 0.0), 45,
+    log = run_loop(MPPICBF(replace(PROP_CFG, seed=seed)), (0.0, 0.0, 0.0), Goal(6.0, 0.0, 0.0), 40,
                    walkers=(Walker(1, start, vel),))
     margins = np.array(log.margins)
     assert all(r.safe for r in log.results)
@@ -171,22 +175,25 @@ def test_the_nominal_check_scores_like_the_batch():
     ctl.command(robot, Goal(3.0, 0.0, 0.0), tracks, cm)
     v0 = np.array([0.9, -0.3, 0.0])
     poses = rollout_one(u_before, v0, (0.0, 0.0, 0.2), CFG.dt, ctl.limits)
-    np.testing.assert_allclose(poses[:, 0], ctl._buf["x"][0].numpy(), atol=1e-4)
-    np.testing.assert_allclose(poses[:, 1], ctl._buf["y"][0].numpy(), atol=1e-4)
-    pred = predict_people(tracks, 0.0, CFG.dt, CFG.horizon)
-    ours = ctl._safety_one(poses, (0.0, 0.0, 0.2), pred, cm)
-    batch = float(ctl._buf["safety"][0])
+    np.testing.assert_allclose(poses[:, 0], ctl._buf.x[0].numpy(), atol=1e-4)
+    np.testing.assert_allclose(poses[:, 1], ctl._buf.y[0].numpy(), atol=1e-4)
+    ctx = ctl._last_ctx
+    np.testing.assert_allclose(ctx.pred, predict_people(tracks, 0.0, CFG.dt, CFG.horizon))
+    ours = ctl._safety_one(ctx, poses, u_before)
+    batch = float(ctl._buf.safety[0])
     assert batch > 0  # the case exercises the safety terms
     assert ours == pytest.approx(batch, rel=1e-3)
+    # every term, not only the safety ones: sample 0's total is the sum of the terms' single forms
+    assert sum(ctl.score_one(ctx, poses, u_before).values()) == pytest.approx(float(ctl._buf.cost[0]), rel=1e-4)
 
 
 def test_the_fused_batch_equals_the_buffered_one():
-    # the opt-in torch.compile path runs fused.batch_costs; here it runs uncompiled, same maths
+    # the opt-in torch.compile path runs the terms' pure forms (fused.make_batch_fn); here uncompiled
     wall = np.array([[x, -0.9] for x in np.arange(-1.0, 4.0, 0.05)])
     cm = LocalCostmap.from_points(wall, (0.0, 0.0))
     tracks = (Track(id=1, t=0.0, x=1.6, y=0.3, vx=-0.8, vy=0.0),)
     eager, fused = MPPICBF(CFG), MPPICBF(CFG)
-    fused._fused = batch_costs
+    fused._fused = fused._batch_fn
     for i in range(4):
         robot = RobotState(t=0.1 * i, x=0.1 * i, y=0.0, yaw=0.2, vx=0.9)
         for goal, people, costmap in ((Goal(3.0, 0.5, 0.3), tracks, cm), (Goal(2.0, -0.5), (), None)):
@@ -196,6 +203,7 @@ def test_the_fused_batch_equals_the_buffered_one():
             torch.testing.assert_close(sb, sa, rtol=1e-4, atol=1e-2)
             np.testing.assert_allclose([rb.command.vx, rb.command.vy, rb.command.wz],
                                        [ra.command.vx, ra.command.vy, ra.command.wz], atol=1e-4)
+            assert fused._cost_offset() == pytest.approx(eager._cost_offset(), rel=1e-5, abs=1e-3)
             fused.U.copy_(eager.U)
 
 

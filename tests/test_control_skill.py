@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from contextlib import contextmanager
 
 import numpy as np
 import py_trees
@@ -10,7 +11,10 @@ import pytest
 import torch
 from py_trees.common import Status
 
+from bt_companion.cli import main
+from bt_companion.control.cbf import cbf_margin
 from bt_companion.control.motion import step_pose
+from bt_companion.errors import ConfigError
 from bt_companion.model import Goal, RobotState, Track, VelocityCommand
 from bt_companion.tree.clock import ManualClock
 from bt_companion.tree.context import Context
@@ -44,18 +48,27 @@ class _RecordingIO:
         self.commands.append(cmd)
 
 
-@pytest.fixture()
-def rig(tmp_path):
+@contextmanager
+def _rig_with(tmp_path, params: str = ""):
+    """A runtime with the tree above, ``params`` added to the skill's (YAML flow text)."""
     old = torch.get_num_threads()
     torch.set_num_threads(1)
     path = tmp_path / "track.yaml"
-    path.write_text(TREE)
+    path.write_text(TREE.replace("samples: 400", "samples: 400" + (", " + params if params else "")))
     io, clock = _RecordingIO(), ManualClock()
     rt = Runtime(tree=load_tree(path), context=Context(io=io, clock=clock))
     rt.setup()
-    yield rt, io, clock
-    rt.shutdown()
-    torch.set_num_threads(old)
+    try:
+        yield rt, io, clock
+    finally:
+        rt.shutdown()
+        torch.set_num_threads(old)
+
+
+@pytest.fixture()
+def rig(tmp_path):
+    with _rig_with(tmp_path) as r:
+        yield r
 
 
 def _put(**values) -> None:
@@ -88,7 +101,7 @@ def test_drives_to_the_goal_and_publishes_its_plan(rig):
     assert plan.shape == (31, 3)
     assert math.hypot(plan[0, 0] - 2.0, plan[0, 1] - 1.0) < 0.25  # the robot got there
     assert Runtime.blackboard_get("/stop_reason") == ""
-    assert Runtime.blackboard_get("/shield_active") in (True, False)
+    assert Runtime.blackboard_get("/shield_active") is False  # nobody near, no obstacles: nothing to shield
 
 
 def test_missing_goal_stops(rig):
@@ -146,3 +159,94 @@ def test_bad_parameters_are_caught_when_the_tree_loads(tmp_path):
     path.write_text(TREE.replace("samples: 400", "samples: 400, tracking_frame: robot"))
     with pytest.raises(Exception, match="tracking_frame"):
         load_tree(path)
+
+
+def _shielded_tick(rt, io, robot: RobotState, person: Track) -> tuple[Status, VelocityCommand]:
+    _put(robot=robot, goal=Goal(4.0, 0.0, t=0.0), tracks=(person,), obstacles=None)
+    status = rt.tick_once()
+    return status, io.commands[-1]
+
+
+def _margin(robot: RobotState, cmd: VelocityCommand, person: Track) -> float:
+    """h(x1) - (1 - gamma) h(x0) of ``cmd`` against a standing ``person`` (r = 1, gamma = 0.2)."""
+    p0 = np.array([robot.x, robot.y])
+    p1 = np.array(step_pose((robot.x, robot.y, robot.yaw), np.array([cmd.vx, cmd.vy, cmd.wz]), 0.1)[:2])
+    q = np.array([[person.x, person.y]])
+    return float(cbf_margin(p0, p1, q, q, 1.0, 0.2).min())
+
+
+def test_the_shield_acts_when_mppi_drives_at_a_person(tmp_path):
+    # w_cbf = 0: MPPI ignores the person and heads for the goal behind them at 1 m/s. From
+    # h0 = 1.5^2 - 1 = 1.25 the condition needs |p1 - q| >= sqrt(1 + 0.8 h0) = 1.414 m, i.e.
+    # vx <= 0.86 m/s straight on; the admissible box from 1 m/s is [0.8, 1.2]: feasible, but only
+    # by braking or swerving, which the shield must do.
+    robot = RobotState(t=0.0, x=0.0, y=0.0, yaw=0.0, vx=1.0)
+    person = Track(id=1, t=0.0, x=1.5, y=0.0)
+    with _rig_with(tmp_path, "w_cbf: 0") as (rt, io, _):
+        status, cmd = _shielded_tick(rt, io, robot, person)
+        assert status == Status.RUNNING
+        assert Runtime.blackboard_get("/shield_active") is True
+        result = rt.tree.root.last_result
+        assert _margin(robot, result.nominal, person) < 0  # MPPI's own command broke the condition
+        assert _margin(robot, cmd, person) >= -1e-9  # the one sent keeps it
+        assert cmd == result.command and result.safe
+
+
+def test_the_shield_leaves_a_safe_command_alone(rig):
+    rt, io, _ = rig
+    # the same drive, the person 5 m to the side: the CBF condition holds for any admissible command
+    robot = RobotState(t=0.0, x=0.0, y=0.0, yaw=0.0, vx=1.0)
+    person = Track(id=1, t=0.0, x=1.5, y=5.0)
+    status, cmd = _shielded_tick(rt, io, robot, person)
+    assert status == Status.RUNNING
+    assert Runtime.blackboard_get("/shield_active") is False
+    result = rt.tree.root.last_result
+    assert cmd == result.nominal  # sent as MPPI planned it
+    assert _margin(robot, cmd, person) >= 0
+
+
+def _params_line(path) -> int:
+    return next(i for i, line in enumerate(path.read_text().splitlines(), 1) if "params:" in line)
+
+
+BAD_CONFIGS = [
+    ("device: cuda", "device", "CUDA is not available"),
+    ("device: banana", "device", "unknown torch device"),
+    ("costmap_size_m: 2, costmap_resolution_m: 1", "costmap_resolution_m", "too coarse"),
+]
+
+
+@pytest.mark.parametrize(("params", "name", "why"), BAD_CONFIGS)
+def test_bad_core_configurations_fail_validation_in_one_line(write_yaml, capsys, params, name, why):
+    if "cuda" in params and torch.cuda.is_available():
+        pytest.skip("CUDA is present here")
+    path = write_yaml("bad.yaml", TREE.replace("samples: 400", "samples: 400, " + params))
+    assert main(["tree", "validate", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "Traceback" not in err
+    assert err.startswith(f"error: bad.yaml:{_params_line(path)} ")  # file:line of the skill's params
+    assert f"'{name}'" in err and why in err
+
+
+@pytest.mark.parametrize(("params", "name", "why"), BAD_CONFIGS)
+def test_bad_core_configurations_fail_when_the_tree_loads(tmp_path, params, name, why):
+    if "cuda" in params and torch.cuda.is_available():
+        pytest.skip("CUDA is present here")
+    path = tmp_path / "bad.yaml"
+    path.write_text(TREE.replace("samples: 400", "samples: 400, " + params))
+    with pytest.raises(Exception, match=f"bad.yaml:{_params_line(path)} .*'{name}'.*{why}"):
+        load_tree(path)
+
+
+def test_an_empty_device_takes_the_run_config_and_a_bad_one_is_a_config_error(tmp_path):
+    path = tmp_path / "track.yaml"
+    path.write_text(TREE)
+    ok = Runtime(tree=load_tree(path), context=Context(io=_RecordingIO(), clock=ManualClock(),
+                                                       config={"control": {"device": "cpu"}}))
+    ok.setup()
+    assert ok.tree.root.controller.device.type == "cpu"
+    ok.shutdown()
+    rt = Runtime(tree=load_tree(path), context=Context(io=_RecordingIO(), clock=ManualClock(),
+                                                       config={"control": {"device": "banana"}}))
+    with pytest.raises(ConfigError, match=r"control\.device.*unknown torch device 'banana'"):
+        rt.setup()

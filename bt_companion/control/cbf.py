@@ -31,6 +31,14 @@ import numpy as np
 from bt_companion.control.costmap import LocalCostmap
 from bt_companion.model import Track
 
+# Candidates on a circle are placed this hair outside it (relative, then absolute), so a
+# command exactly on the boundary (the equality case of the condition) is not lost to rounding.
+CIRCLE_OUTSET_REL = 1e-7
+CIRCLE_OUTSET_ABS = 1e-9
+# With no command keeping the condition, the least-violating one is also sought on an
+# N x N grid of the admissible box (the candidates alone can miss an interior escape).
+ESCAPE_GRID_N = 9
+
 
 def predict_people(tracks: tuple[Track, ...], t0: float, dt: float, horizon: int) -> np.ndarray:
     """(P, T+1, 2) positions of each person at t0 + k dt, k = 0..T, at constant velocity.
@@ -175,7 +183,7 @@ def shield(
         cands.append((a + t * d)[None, :])
     # a hair outside each circle so the equality case is not lost to rounding
     idx = np.flatnonzero(active_people)
-    rad_out = rho * (1.0 + 1e-7) + 1e-9
+    rad_out = rho * (1.0 + CIRCLE_OUTSET_REL) + CIRCLE_OUTSET_ABS
     for i in idx:
         off = u_nom - centres[i]
         norm = float(np.linalg.norm(off))
@@ -200,7 +208,7 @@ def shield(
         # choice (a person may be walking at the robot), so take the admissible command that
         # violates it least (largest worst-case margin), over the candidates and a grid of the
         # box; brake only when that is as good as anything else.
-        gx, gy = np.meshgrid(np.linspace(lo2[0], hi2[0], 9), np.linspace(lo2[1], hi2[1], 9))
+        gx, gy = np.meshgrid(np.linspace(lo2[0], hi2[0], ESCAPE_GRID_N), np.linspace(lo2[1], hi2[1], ESCAPE_GRID_N))
         escape = np.vstack([u, np.stack([gx.ravel(), gy.ravel()], axis=1)])
         m_escape = margins(escape).min(axis=1)
         if costmap is not None:

@@ -19,32 +19,49 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.ndimage import distance_transform_edt
 
+from bt_companion.settings import check_settings, setting
+
 LETHAL = 100
+
+
+# The inflation radius a robot of radius r gets from the companion skill:
+# max(MIN_INFLATION_RADIUS_M, r + INFLATION_MARGIN_M). The decay band beyond r must reach
+# past the point where the value drops below the obstacle threshold tau, or the
+# threshold would cut at the band's end rather than where the cost says: at the default
+# cost_scaling 5/m that point is r + ln(99/tau)/5, 0.14 m beyond r at tau = 50, and the
+# 0.3 m margin keeps it inside the band down to tau = 22 (99 exp(-1.5)). The 1 m floor is
+# CostmapConfig's default radius, so a small robot keeps the band it was tuned with.
+INFLATION_MARGIN_M = 0.3
+MIN_INFLATION_RADIUS_M = 1.0
+
+
+def inflation_radius_for(robot_radius_m: float) -> float:
+    """The inflation radius for a robot of ``robot_radius_m`` (see INFLATION_MARGIN_M)."""
+    return max(MIN_INFLATION_RADIUS_M, robot_radius_m + INFLATION_MARGIN_M)
 
 
 @dataclass(frozen=True)
 class CostmapConfig:
     """Size and inflation of the local costmap (metres, 1/m)."""
 
-    size_m: float = 10.0
-    resolution_m: float = 0.1
-    robot_radius_m: float = 0.4
-    inflation_radius_m: float = 1.0
-    cost_scaling: float = 5.0
+    size_m: float = setting(10.0, "side of the local costmap (m)", minimum=2.0)
+    resolution_m: float = setting(0.1, "costmap cell size (m); at most a quarter of the side", minimum=0.01)
+    robot_radius_m: float = setting(0.4, "robot radius (m): cells this close to an obstacle are lethal",
+                                    minimum=0.05)
+    inflation_radius_m: float = setting(1.0, "distance (m) at which the inflated cost reaches 0", above=0.0)
+    cost_scaling: float = setting(5.0, "decay rate k (1/m) of the inflated cost 99 exp(-k (d - r))", above=0.0)
 
     def __post_init__(self) -> None:
-        for name in ("size_m", "resolution_m", "robot_radius_m", "inflation_radius_m", "cost_scaling"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"CostmapConfig.{name} must be a positive finite number, got {value!r}")
+        check_settings(self)
         if self.resolution_m > self.size_m / 4:
             raise ValueError(
-                f"CostmapConfig.resolution_m ({self.resolution_m}) is too coarse for size_m ({self.size_m})"
+                f"CostmapConfig.resolution_m ({self.resolution_m:g}) is too coarse for CostmapConfig.size_m "
+                f"({self.size_m:g}): at most a quarter of it"
             )
         if self.inflation_radius_m < self.robot_radius_m:
             raise ValueError(
-                f"CostmapConfig.inflation_radius_m ({self.inflation_radius_m}) must be >= "
-                f"robot_radius_m ({self.robot_radius_m})"
+                f"CostmapConfig.inflation_radius_m ({self.inflation_radius_m:g}) must be >= "
+                f"CostmapConfig.robot_radius_m ({self.robot_radius_m:g})"
             )
 
 

@@ -26,6 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
+from bt_companion.settings import check_settings, setting
+
 
 @dataclass(frozen=True)
 class MotionLimits:
@@ -36,24 +38,16 @@ class MotionLimits:
     catch up while staying gentle.
     """
 
-    vx_max: float = 1.6
-    vx_min: float = -0.6
-    vy_max: float = 1.0
-    wz_max: float = 1.5
-    ax_max: float = 2.0
-    ay_max: float = 2.0
-    aw_max: float = 3.0
+    vx_max: float = setting(1.6, "forward speed limit (m/s)", above=0.0)
+    vx_min: float = setting(-0.6, "reverse speed limit (m/s, <= 0)", maximum=0.0)
+    vy_max: float = setting(1.0, "lateral speed limit (m/s)", above=0.0)
+    wz_max: float = setting(1.5, "yaw rate limit (rad/s)", above=0.0)
+    ax_max: float = setting(2.0, "forward acceleration limit (m/s^2)", above=0.0)
+    ay_max: float = setting(2.0, "lateral acceleration limit (m/s^2)", above=0.0)
+    aw_max: float = setting(3.0, "yaw acceleration limit (rad/s^2)", above=0.0)
 
     def __post_init__(self) -> None:
-        values = {
-            "vx_max": self.vx_max, "vy_max": self.vy_max, "wz_max": self.wz_max,
-            "ax_max": self.ax_max, "ay_max": self.ay_max, "aw_max": self.aw_max,
-        }
-        for name, value in values.items():
-            if not (math.isfinite(value) and value > 0.0):
-                raise ValueError(f"MotionLimits.{name} must be a positive finite number, got {value!r}")
-        if not (math.isfinite(self.vx_min) and self.vx_min <= 0.0):
-            raise ValueError(f"MotionLimits.vx_min must be <= 0 and finite, got {self.vx_min!r}")
+        check_settings(self)
         # the bound vectors are read every tick: build them once (read-only, shared)
         for name, values in (
             ("_v_min", (self.vx_min, -self.vy_max, -self.wz_max)),

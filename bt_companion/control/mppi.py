@@ -32,6 +32,7 @@ the best sample's sequence replaces it.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -39,7 +40,8 @@ import torch
 
 from bt_companion.control.cbf import ShieldResult, predict_people, shield
 from bt_companion.control.costmap import LocalCostmap
-from bt_companion.control.fused import FAR_AWAY_M, PEOPLE_BUCKET, batch_costs, pack_scalars
+from bt_companion.control.costs import CostContext, CostTerm, GridRef, PeopleForecast, Workspace, cost_terms_from
+from bt_companion.control.fused import make_batch_fn
 from bt_companion.control.motion import (
     MotionLimits,
     brake_accelerations,
@@ -48,58 +50,57 @@ from bt_companion.control.motion import (
     rollout_one,
 )
 from bt_companion.model import Goal, RobotState, Track, VelocityCommand
+from bt_companion.settings import check_settings, setting
+
+# The weighted average is replaced by the best sample when its safety cost (obstacles +
+# CBF, float64 check) exceeds the best sample's (float32 batch) by more than this: above
+# float32 rounding of the two evaluations, far below one obstacle step (w_o) or any CBF
+# violation that matters.
+SAFETY_TOLERANCE = 1e-3
+# A gap between calls longer than this many steps (a pause, a clock jump) drops the warm
+# start: the plan starts afresh from the measured velocity.
+WARM_START_MAX_GAP_STEPS = 3.0
 
 
 @dataclass(frozen=True)
 class MPPIConfig:
     """Sampling, horizon and cost weights; defaults are the paper's where it gives them."""
 
-    samples: int = 1000
-    horizon: int = 30
-    dt: float = 0.1
-    temperature: float = 5.0
-    noise_sigma: tuple[float, float, float] = (1.5, 1.5, 2.0)  # std of sampled accelerations
-    noise_scale_min: float = 0.1  # per-sample scale of sigma, log-uniform in [this, 1]
-    w_x: float = 50.0
-    w_y: float = 10.0
-    w_yaw: float = 2.0
-    w_o: float = 10000.0
-    tau: float = 50.0
-    w_cbf: float = 2000.0
-    cbf_gamma: float = 0.2
-    person_radius: float = 1.0
-    w_acc: tuple[float, float, float] = (0.5, 0.5, 0.2)
-    tracking_frame: str = "goal"  # "goal" (goal yaw, if any) or "odom" (the paper's global frame)
-    people_range_m: float = 8.0
-    noise_pool: int = 4
-    seed: int = 0
-    device: str = "cpu"  # "cpu", "cuda", "cuda:N" or "auto"
-    compile: bool = False  # torch.compile the batch (fused.py): faster calls, tens of seconds to start
-    threads: int | None = None  # torch intra-op threads during command(); None: leave torch's setting
+    samples: int = setting(1000, "MPPI samples K", minimum=2, maximum=65536)
+    horizon: int = setting(30, "MPPI horizon T (steps)", minimum=1, maximum=500)
+    dt: float = setting(0.1, "MPPI step (s); match the tick period", minimum=0.01)
+    temperature: float = setting(5.0, "MPPI temperature lambda", above=0.0)
+    noise_sigma: tuple[float, float, float] = setting(
+        (1.5, 1.5, 2.0), "std of the sampled accelerations (x, y, yaw)", above=0.0)
+    noise_scale_min: float = setting(0.1, "per-sample scale of sigma, log-uniform in [this, 1]",
+                                     above=0.0, maximum=1.0)
+    w_x: float = setting(50.0, "tracking weight along the goal's x", minimum=0.0)
+    w_y: float = setting(10.0, "tracking weight along the goal's y", minimum=0.0)
+    w_yaw: float = setting(2.0, "weight for facing the goal's yaw", minimum=0.0)
+    w_o: float = setting(10000.0, "obstacle cost where costmap >= tau", minimum=0.0)
+    tau: float = setting(50.0, "costmap threshold", minimum=1.0, maximum=100.0)
+    w_cbf: float = setting(2000.0, "weight of the CBF violation cost", minimum=0.0)
+    cbf_gamma: float = setting(0.2, "CBF decay rate: h(x+) >= (1 - gamma) h(x)", minimum=1e-3, maximum=1.0)
+    person_radius: float = setting(1.0, "intimate-zone radius r (m)", minimum=0.01)
+    w_acc: tuple[float, float, float] = setting(
+        (0.5, 0.5, 0.2), "smoothness weights on the accelerations (x, y, yaw)", minimum=0.0)
+    tracking_frame: str = setting("goal", "frame of the w_x/w_y errors: the goal's yaw, or odom",
+                                  choices=("goal", "odom"))
+    people_range_m: float = setting(8.0, "people farther than this are left out of the CBF (m)", above=0.0)
+    noise_pool: int = setting(4, "noise drawn ahead, in batches of K (each call takes a random window)",
+                              minimum=1)
+    seed: int = setting(0, "noise seed; the same seed gives the same commands")
+    device: str = setting("cpu", "torch device: cpu, cuda, cuda:N or auto")
+    compile: bool = setting(False, "torch.compile the batch (fused.py): faster calls, tens of seconds to start")
+    threads: int | None = setting(None, "torch intra-op threads during command(); None: leave torch's setting",
+                                  minimum=1)
 
     def __post_init__(self) -> None:
-        if self.samples < 2:
-            raise ValueError(f"MPPIConfig.samples must be >= 2, got {self.samples}")
-        if self.horizon < 1:
-            raise ValueError(f"MPPIConfig.horizon must be >= 1, got {self.horizon}")
-        if not 0.0 < self.noise_scale_min <= 1.0:
-            raise ValueError(f"MPPIConfig.noise_scale_min must be in (0, 1], got {self.noise_scale_min}")
-        if self.noise_pool < 1:
-            raise ValueError(f"MPPIConfig.noise_pool must be >= 1, got {self.noise_pool}")
-        for name in ("dt", "temperature", "person_radius"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"MPPIConfig.{name} must be positive, got {value!r}")
-        if not 0.0 < self.cbf_gamma <= 1.0:
-            raise ValueError(f"MPPIConfig.cbf_gamma must be in (0, 1], got {self.cbf_gamma}")
-        if len(self.noise_sigma) != 3 or min(self.noise_sigma) <= 0:
+        check_settings(self)
+        if len(self.noise_sigma) != 3:
             raise ValueError(f"MPPIConfig.noise_sigma must be three positive numbers, got {self.noise_sigma}")
-        if len(self.w_acc) != 3 or min(self.w_acc) < 0:
+        if len(self.w_acc) != 3:
             raise ValueError(f"MPPIConfig.w_acc must be three non-negative numbers, got {self.w_acc}")
-        if self.threads is not None and self.threads < 1:
-            raise ValueError(f"MPPIConfig.threads must be >= 1 or None, got {self.threads}")
-        if self.tracking_frame not in ("goal", "odom"):
-            raise ValueError(f"MPPIConfig.tracking_frame must be 'goal' or 'odom', got {self.tracking_frame!r}")
 
 
 def resolve_device(name: str) -> torch.device:
@@ -135,7 +136,11 @@ class ControlResult:
 class MPPICBF:
     """The controller: keeps the warm-started nominal sequence and the buffers between calls."""
 
-    def __init__(self, config: MPPIConfig | None = None, limits: MotionLimits | None = None) -> None:
+    def __init__(
+        self, config: MPPIConfig | None = None, limits: MotionLimits | None = None,
+        terms: Sequence[CostTerm] | None = None,
+    ) -> None:
+        """``terms``: the cost terms to sum; None builds every registered term from ``config``."""
         self.config = config or MPPIConfig()
         self.limits = limits or MotionLimits()
         cfg = self.config
@@ -150,9 +155,14 @@ class MPPICBF:
         self._v_max = tuple(float(v) for v in self.limits.v_max)
         self._a_hi = tuple(float(v) for v in self.limits.a_max)
         self._a_lo = tuple(-v for v in self._a_hi)
+        self.terms: tuple[CostTerm, ...] = tuple(cost_terms_from(cfg) if terms is None else terms)
+        names = [term.name for term in self.terms]
+        if len(set(names)) != len(names):
+            raise ValueError(f"cost terms must have distinct names, got {names}")
+        for term in self.terms:
+            term.bind(dev)
+        self._active = tuple(term for term in self.terms if term.active)
         sigma = torch.tensor(cfg.noise_sigma, dtype=f32).view(3, 1, 1)
-        self._ctrl_scale = (cfg.temperature / sigma**2).view(3, 1).to(dev)  # lambda Sigma^-1 (diagonal)
-        self._w_acc = col(cfg.w_acc)
         # noise drawn once on the CPU with a seeded generator: identical on every device
         gen = torch.Generator().manual_seed(cfg.seed)
         pool_n = cfg.noise_pool * k
@@ -165,41 +175,20 @@ class MPPICBF:
         self._pool = pool.to(dev)
         self._pool_n = pool_n
         self._rng = np.random.default_rng(cfg.seed)
-        self._buf = self._alloc(k)
+        self._buf = Workspace.allocate(k, t, dev)
         self._grid_key: tuple | None = None
         self._grid: torch.Tensor | None = None
         self._grid_src: np.ndarray | None = None
-        self._fused = torch.compile(batch_costs, dynamic=False) if cfg.compile else None
-        self._zero_grid = torch.zeros(((100 + 2) * (100 + 2),), dtype=f32, device=dev)
+        self._batch_fn, self._layout = make_batch_fn(self._active, cfg.dt)
+        self._fused = torch.compile(self._batch_fn, dynamic=False) if cfg.compile else None
         self._last: tuple[torch.Tensor, torch.Tensor, torch.Tensor] | None = None
+        self._last_ctx: CostContext | None = None
+        self._offset = 0.0
         # the nominal acceleration sequence, channel first like the samples: (3, T)
         self.U = torch.zeros((3, t), dtype=f32, device=dev)
-        self._ctrl_const = torch.zeros((), dtype=f32, device=dev)
         self._v_prev: np.ndarray | None = None
         self._t_prev: float | None = None
         self._t_plan: float | None = None  # the time U[:, 0] starts at
-
-    # -- buffers -------------------------------------------------------------------
-    def _alloc(self, k: int) -> dict[str, torch.Tensor]:
-        dev, f32, t = self.device, torch.float32, self._t
-        kt = lambda: torch.empty((k, t), dtype=f32, device=dev)  # noqa: E731
-        return {
-            "a": torch.empty((3, k, t), dtype=f32, device=dev),
-            "tmp3": torch.empty((3, k, t), dtype=f32, device=dev),
-            "v": torch.empty((3, k, t), dtype=f32, device=dev),
-            "x": kt(), "y": kt(), "yaw": kt(), "c": kt(), "s": kt(), "tmp": kt(), "tmp2": kt(),
-            "cost": torch.empty((k,), dtype=f32, device=dev),
-            "safety": torch.empty((k,), dtype=f32, device=dev),
-            "w": torch.empty((k,), dtype=f32, device=dev),
-        }
-
-    def _people_buffers(self, k: int, p: int, bufs: dict[str, torch.Tensor]) -> tuple[torch.Tensor, ...]:
-        """(K, P, T) work space for the CBF, kept in ``bufs``, grown when more people appear."""
-        n = k * p * self._t
-        if "h" not in bufs or bufs["h"].numel() < n:
-            for name in "hdq":
-                bufs[name] = torch.empty((n,), dtype=torch.float32, device=self.device)
-        return tuple(bufs[name][:n].view(k, p, self._t) for name in "hdq")
 
     # -- public API ----------------------------------------------------------------
     def reset(self) -> None:
@@ -261,21 +250,22 @@ class MPPICBF:
         off = int(self._rng.integers(0, self._pool_n + 1))
         brake = torch.from_numpy(brake_accelerations(v0, lim, dt, t).T).to(self.U)
         if self._fused is not None:
-            a, cost, safety = self._fused(*self._fused_inputs(off, brake, v0_t, pose0, ctx))
-            self._ctrl_const = (self.U * self.U * self._ctrl_scale).sum()
+            a, cost, safety = self._fused(*self._fused_inputs(off, brake, v0_t, ctx))
         else:
-            a = b["a"]
+            a = b.a
             torch.add(self._pool[:, off: off + k], self.U.unsqueeze(1), out=a)
             clamp_channels(a, self._a_lo, self._a_hi)
             a[:, 0].copy_(self.U)
             a[:, 1].copy_(brake)
-            rollout(a, v0_t, pose0, dt, self._v_min, self._v_max, out=b)
-            self._costs(b, a, ctx)
-            cost, safety = b["cost"], b["safety"]
+            rollout(a, v0_t, pose0, dt, self._v_min, self._v_max, out=b.rollout_buffers())
+            self._costs(ctx)
+            cost, safety = b.cost, b.safety
         self._last = (a, cost, safety)  # the batch, for diagnostics and the CPU/CUDA check
+        self._last_ctx = ctx
+        # what the per-sample sums leave out, before U moves on
+        self._offset = float(sum((term.offset(ctx) for term in self._active if term.applies(ctx)), 0.0))
 
-        offset = self._cost_offset(goal)  # before U moves on
-        w = b["w"]
+        w = b.w
         best = int(torch.argmin(cost))
         beta = float(cost[best])
         torch.mul(cost, -1.0 / cfg.temperature, out=w)
@@ -286,7 +276,7 @@ class MPPICBF:
         # when it scores worse on safety than the best sample, take the best sample instead
         u_np = self.U.double().cpu().numpy()
         poses = rollout_one(u_np, v0, pose0, dt, lim)
-        used_best = self._safety_one(poses, pose0, pred, costmap) > float(safety[best]) + 1e-3
+        used_best = self._safety_one(ctx, poses, u_np) > float(safety[best]) + SAFETY_TOLERANCE
         if used_best:
             self.U.copy_(a[:, best])
             u_np = self.U.double().cpu().numpy()
@@ -309,7 +299,7 @@ class MPPICBF:
             safe=res.feasible,
             cbf_margin=res.min_margin,
             trajectory=traj,
-            min_cost=beta + offset,
+            min_cost=beta + self._offset,
             used_best_sample=used_best,
             people=len(people),
         )
@@ -329,7 +319,7 @@ class MPPICBF:
             self._t_plan = float(robot.t)
             return measured
         elapsed = robot.t - self._t_prev
-        if elapsed < 0.0 or elapsed > 3.0 * dt:
+        if elapsed < 0.0 or elapsed > WARM_START_MAX_GAP_STEPS * dt:
             self.U.zero_()
             self._t_plan = float(robot.t)
             return measured
@@ -354,28 +344,16 @@ class MPPICBF:
 
     def _context(
         self, pose0: tuple[float, float, float], goal: Goal, pred: np.ndarray, costmap: LocalCostmap | None
-    ) -> dict:
-        """Per-call constants of the cost, moved to the device once."""
+    ) -> CostContext:
+        """Per-call inputs of the cost terms, moved to the device once."""
         cfg, dev = self.config, self.device
-        ctx: dict = {"goal": (float(goal.x), float(goal.y)), "yaw_d": goal.yaw}
-        if cfg.tracking_frame == "goal" and goal.yaw is not None:
-            cg, sg = math.cos(goal.yaw), math.sin(goal.yaw)
-        else:
-            cg, sg = 1.0, 0.0
-        # w_x (c ex + s ey)^2 + w_y (-s ex + c ey)^2 = ex (qa ex + qc ey) + qb ey^2
-        ctx["quad"] = (
-            cfg.w_x * cg * cg + cfg.w_y * sg * sg,
-            cfg.w_x * sg * sg + cfg.w_y * cg * cg,
-            2.0 * (cfg.w_x - cfg.w_y) * cg * sg,
-        )
+        people = None
         if len(pred):
             px = torch.tensor(pred[:, :, 0], dtype=torch.float32, device=dev)
             py = torch.tensor(pred[:, :, 1], dtype=torch.float32, device=dev)
-            h0 = (px[:, 0] - pose0[0]) ** 2 + (py[:, 0] - pose0[1]) ** 2 - cfg.person_radius**2
-            ctx["people"] = (px[:, 1:], py[:, 1:], h0)
-        else:
-            ctx["people"] = None
-        ctx["grid"] = None
+            d0 = (px[:, 0] - pose0[0]) ** 2 + (py[:, 0] - pose0[1]) ** 2
+            people = PeopleForecast(px=px[:, 1:], py=py[:, 1:], d0=d0)
+        grid = None
         if costmap is not None:
             # the same map object is uploaded once (the skill rebuilds it only when points change)
             key = (costmap.origin_x, costmap.origin_y, costmap.resolution)
@@ -386,107 +364,32 @@ class MPPICBF:
                 self._grid_src = costmap.grid  # held, so its identity cannot be reused
             if self._grid is not None:
                 nx, ny = costmap.grid.shape
-                ctx["grid"] = (self._grid, costmap.origin_x, costmap.origin_y, costmap.resolution, nx, ny)
-        return ctx
+                grid = GridRef(self._grid, costmap.origin_x, costmap.origin_y, costmap.resolution, nx, ny)
+        return CostContext(
+            pose0=pose0, goal_xy=(float(goal.x), float(goal.y)),
+            goal_yaw=None if goal.yaw is None else float(goal.yaw), u=self.U.clone(), pred=pred,
+            people=people, costmap=costmap, grid=grid, tau=cfg.tau, dt=cfg.dt, horizon=self._t, device=dev,
+        )
 
-    def _costs(self, b: dict[str, torch.Tensor], a: torch.Tensor, ctx: dict) -> None:
-        """Fill b["cost"] (total) and b["safety"] (obstacle + CBF part) for every sample."""
-        cfg = self.config
-        x, y, yaw, tmp, tmp2, d1 = b["x"], b["y"], b["yaw"], b["tmp"], b["tmp2"], b["c"]
-        cost, safety, tmp3 = b["cost"], b["safety"], b["tmp3"]
-        k = x.shape[0]
-        xd, yd = ctx["goal"]
-        # tracking: w_x e_x'^2 + w_y e_y'^2 in the goal frame, as one quadratic form in odom errors
-        torch.sub(x, xd, out=tmp)
-        torch.sub(y, yd, out=tmp2)
-        qa, qb, qc = ctx["quad"]
-        torch.mul(tmp2, qc, out=d1)
-        d1.add_(tmp, alpha=qa).mul_(tmp)
-        d1.addcmul_(tmp2, tmp2, value=qb)
-        if ctx["yaw_d"] is not None and cfg.w_yaw > 0:
-            # w_yaw (1 - cos): the constant is dropped here (it cancels in the weights) and
-            # added back to the reported cost by _cost_offset
-            torch.sub(yaw, float(ctx["yaw_d"]), out=tmp2)
-            tmp2.cos_()
-            d1.add_(tmp2, alpha=-cfg.w_yaw)
-        torch.sum(d1, dim=1, out=cost)
-        # smoothness and MPPI control cost: sum a (w_acc a + lambda Sigma^-1 U), which is
-        # w_acc a^2 + lambda U Sigma^-1 (a - U) up to the per-call constant lambda U Sigma^-1 U
-        # (the same for every sample, so it cancels in the weights; _cost_offset adds it back)
-        us = (self.U * self._ctrl_scale).unsqueeze(1)
-        self._ctrl_const = (us.squeeze(1) * self.U).sum()
-        torch.addcmul(us, a, self._w_acc, out=tmp3)
-        tmp3.mul_(a)
-        cost.add_(tmp3[0].sum(dim=1)).add_(tmp3[1].sum(dim=1)).add_(tmp3[2].sum(dim=1))
-        safety.zero_()
-        # obstacles: one gather in a zero-bordered indicator grid
-        if ctx["grid"] is not None:
-            grid, ox, oy, res, nx, ny = ctx["grid"]
-            inv = 1.0 / res
-            torch.mul(x, inv, out=tmp)
-            tmp.add_(1.0 - ox * inv).floor_().clamp_(0, nx + 1)
-            torch.mul(y, inv, out=tmp2)
-            tmp2.add_(1.0 - oy * inv).floor_().clamp_(0, ny + 1)
-            tmp2.add_(tmp, alpha=ny + 2)
-            # index_select on a flat grid is ~8x faster than torch.take on the CPU
-            hits = grid.index_select(0, tmp2.view(-1).long()).view(k, -1)
-            safety.add_(hits.sum(dim=1), alpha=cfg.w_o)
-        # CBF per person, people moving along their predicted paths
-        if ctx["people"] is not None:
-            px, py, h0 = ctx["people"]
-            p = px.shape[0]
-            h, d, q = self._people_buffers(k, p, b)
-            # h without the -r^2: relu(g h_prev - h) = relu(c - z) with z = h' - g h'_prev and
-            # c = (1 - g) r^2, and sum relu(c - z) = c N - sum min(z, c): three passes fewer
-            torch.sub(x.unsqueeze(1), px.unsqueeze(0), out=h)
-            h.square_()
-            torch.sub(y.unsqueeze(1), py.unsqueeze(0), out=q)
-            h.addcmul_(q, q)
-            g = 1.0 - cfg.cbf_gamma
-            torch.sub(h[:, :, 1:], h[:, :, :-1], alpha=g, out=d[:, :, 1:])
-            h0p = (h0 + cfg.person_radius**2).unsqueeze(0)  # h' at the start, same for every sample
-            torch.sub(h[:, :, 0], h0p, alpha=g, out=d[:, :, 0])
-            c = cfg.cbf_gamma * cfg.person_radius**2
-            d.clamp_(max=c)
-            viol = d.view(k, -1).sum(dim=1).mul_(-1.0).add_(c * p * self._t)
-            safety.add_(viol.clamp_(min=0.0), alpha=cfg.w_cbf)
-        cost.add_(safety)
+    def _costs(self, ctx: CostContext) -> None:
+        """Fill the workspace's ``cost`` (total) and ``safety`` (the safety terms' part) per sample."""
+        b = self._buf
+        b.cost.zero_()
+        b.safety.zero_()
+        for term in self._active:
+            if term.applies(ctx):
+                term.add_batch(ctx, b, b.safety if term.safety else b.cost)
+        b.cost.add_(b.safety)
 
     def _fused_inputs(
-        self, off: int, brake: torch.Tensor, v0_t: torch.Tensor, pose0: tuple[float, float, float], ctx: dict
+        self, off: int, brake: torch.Tensor, v0_t: torch.Tensor, ctx: CostContext
     ) -> tuple:
-        """Arguments of ``fused.batch_costs`` for this call: tensors only, people padded."""
-        cfg, dev, k = self.config, self.device, self._k
-        f32 = torch.float32
+        """Arguments of the pure batch function (``fused.make_batch_fn``) for this call."""
         special = torch.stack([self.U, brake], dim=1)
-        if ctx["people"] is not None:
-            px, py, h0 = ctx["people"]
-            h0p = h0 + cfg.person_radius**2
-        else:
-            px = py = torch.zeros((0, self._t), dtype=f32, device=dev)
-            h0p = torch.zeros((0,), dtype=f32, device=dev)
-        pad = (-px.shape[0]) % PEOPLE_BUCKET or (PEOPLE_BUCKET if px.shape[0] == 0 else 0)
-        if pad:
-            # dummies far from the robot (not from the odom origin, where it may be)
-            far = torch.full((pad, self._t), FAR_AWAY_M, dtype=f32, device=dev)
-            px, py = torch.cat([px, far + pose0[0]]), torch.cat([py, far + pose0[1]])
-            h0p = torch.cat([h0p, torch.full((pad,), 2 * FAR_AWAY_M**2, dtype=f32, device=dev)])
-        qa, qb, qc = ctx["quad"]
-        yaw_d = float(ctx["yaw_d"]) if ctx["yaw_d"] is not None else 0.0
-        w_yaw = cfg.w_yaw if ctx["yaw_d"] is not None else 0.0
-        if ctx["grid"] is not None:
-            grid, ox, oy, res, _nx, ny = ctx["grid"]
-            self._zero_grid = torch.zeros_like(grid) if self._zero_grid.shape != grid.shape else self._zero_grid
-            w_o = cfg.w_o
-        else:
-            grid, ox, oy, res, ny, w_o = self._zero_grid, 0.0, 0.0, 1.0, 100, 0.0
-        inv = 1.0 / res
-        scal = pack_scalars([pose0[0], pose0[1], pose0[2], *ctx["goal"], qa, qb, qc, yaw_d, w_yaw,
-                             inv, 1.0 - ox * inv, 1.0 - oy * inv, float(ny + 2), w_o, cfg.w_cbf], dev)
         return (
-            self._pool[:, off + 2: off + k], special, self.U, -self._a_max, self._a_max,
-            v0_t, self._v_lo_t, self._v_hi_t, scal, self._w_acc, self._ctrl_scale,
-            px, py, h0p, grid, cfg.dt, cfg.cbf_gamma, cfg.person_radius,
+            self._pool[:, off + 2: off + self._k], special, self.U, -self._a_max, self._a_max,
+            v0_t, self._v_lo_t, self._v_hi_t, self._layout.pack(ctx),
+            tuple(term.tensors(ctx) for term in self._active),
         )
 
     def warm_up(self) -> float:
@@ -506,33 +409,22 @@ class MPPICBF:
             self.reset()
         return time.perf_counter() - t0
 
-    def _cost_offset(self, goal: Goal) -> float:
+    def _cost_offset(self) -> float:
         """What the per-sample sums of the last batch leave out: constants shared by all samples.
 
-        The facing cost's ``w_yaw`` per step, and minus MPPI's ``lambda U Sigma^-1 U`` (see
-        _costs). Adding it gives the textbook cost, which the benchmark compares with
-        pytorch_mppi's.
+        The sum of the active terms' ``offset`` (the facing cost's ``w_yaw`` per step, minus
+        MPPI's ``lambda U Sigma^-1 U``), taken before U moved on. Adding it gives the textbook
+        cost, which the benchmark compares with pytorch_mppi's.
         """
-        cfg = self.config
-        yaw = cfg.w_yaw * self._t if goal.yaw is not None and cfg.w_yaw > 0 else 0.0
-        return yaw - float(self._ctrl_const)
+        return self._offset
 
-    def _safety_one(
-        self, poses: np.ndarray, pose0: tuple[float, float, float], pred: np.ndarray,
-        costmap: LocalCostmap | None,
-    ) -> float:
-        """Obstacle + CBF cost of one (T, 3) pose sequence, the same terms ``_costs`` sums."""
-        cfg = self.config
-        total = 0.0
-        if costmap is not None:
-            total += cfg.w_o * float(np.count_nonzero(costmap.blocked(poses[:, :2], cfg.tau)))
-        if len(pred):
-            xy = np.vstack([np.asarray(pose0[:2])[None, :], poses[:, :2]])  # (T+1, 2)
-            d = xy[None, :, :] - pred  # (P, T+1, 2)
-            h = np.einsum("ptk,ptk->pt", d, d) - cfg.person_radius**2
-            viol = (1.0 - cfg.cbf_gamma) * h[:, :-1] - h[:, 1:]
-            total += cfg.w_cbf * float(np.sum(np.maximum(viol, 0.0)))
-        return total
+    def _safety_one(self, ctx: CostContext, poses: np.ndarray, accel: np.ndarray) -> float:
+        """Safety cost of one trajectory ((T, 3) poses, (3, T) accelerations): the safety terms' ``one``."""
+        return sum((term.one(ctx, poses, accel) for term in self._active if term.safety), 0.0)
+
+    def score_one(self, ctx: CostContext, poses: np.ndarray, accel: np.ndarray) -> dict[str, float]:
+        """Each active term's cost of one trajectory (as the batch counts it, offsets left out)."""
+        return {term.name: term.one(ctx, poses, accel) for term in self._active}
 
     def goal_problem(
         self, robot: RobotState, goal: Goal, costmap: LocalCostmap | None, max_distance_m: float
