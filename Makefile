@@ -11,7 +11,7 @@ SCENARIO ?= s3_member_leaves
 TREE     ?= companion
 SEED     ?= 0
 
-.PHONY: run test install install-run lint bench clean
+.PHONY: run test test-fast install install-run lint bench clean
 
 $(BIN)/python:
 	$(PYTHON) -m venv $(VENV)
@@ -38,13 +38,19 @@ run: install-run
 
 test: install
 	$(BIN)/ruff check .
+	$(BIN)/mypy
 	$(BIN)/python -m pytest
+
+# the inner loop: everything but the tests marked slow (make test runs those too)
+test-fast: install
+	$(BIN)/python -m pytest -m "not slow"
 
 lint: install
 	$(BIN)/ruff check .
+	$(BIN)/mypy
 
 bench: install
 	for b in benchmarks/bench_*.py; do $(BIN)/python $$b || exit 1; done
 
 clean:
-	rm -rf build install log runs .pytest_cache
+	rm -rf build install log runs .pytest_cache .mypy_cache

@@ -20,7 +20,7 @@ class YamlMap(dict):
     """A dict with ``line`` (of the mapping) and ``key_lines`` (line of each key)."""
 
     line: int = 0
-    key_lines: dict[str, int]
+    key_lines: dict[str | int | float | bool, int]  # mapping keys are scalars
 
 
 class YamlList(list):

@@ -145,7 +145,7 @@ class People:
                 self.wp_index[i] += 1
                 if wp.wait_s > 0:
                     self.wait_until[i] = t + wp.wait_s
-                self._load_waypoint(i)
+                self._load_waypoint(int(i))
                 active[i] = (not self._done[i]) and t >= self.wait_until[i]
             dx = self._wp_xy[:, 0] - self.pos[:, 0]
             dy = self._wp_xy[:, 1] - self.pos[:, 1]

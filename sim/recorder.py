@@ -129,10 +129,10 @@ class Recorder:
         for i, pid in enumerate(ids):
             # split the path into runs of equal (present, companion) state, each drawn in its colour
             run: list[np.ndarray] = []
-            state = None
+            state: tuple[bool, bool] | None = None
             for f in self.frames:
                 st = (bool(f.present[i]), bool(f.companion[i]))
-                if st != state and run:
+                if st != state and run and state is not None:  # a non-empty run has a state
                     if state[0]:
                         td.polyline(img, np.array(run), person_colour(i, state[1]), 2)
                     run = run[-1:] if st[0] and state[0] else []
@@ -148,9 +148,10 @@ class Recorder:
                     cv2.circle(img, tuple(c), 4, person_colour(i, bool(f.companion[i])), -1, cv2.LINE_AA)
             first = next((f for f in self.frames if f.present[i]), None)
             last = next((f for f in reversed(self.frames) if f.present[i]), None)
-            for f in (first, last):
-                if f is not None:
-                    td.person(img, f.pos[i, 0], f.pos[i, 1], f.yaw[i], person_colour(i, bool(f.companion[i])), str(pid))
+            for end in (first, last):
+                if end is not None:
+                    td.person(img, end.pos[i, 0], end.pos[i, 1], end.yaw[i], person_colour(i, bool(end.companion[i])),
+                              str(pid))
         robot_xy = np.array([f.robot[:2] for f in self.frames])
         td.polyline(img, robot_xy, ROBOT_COLOUR, 2)
         for k in marks:
@@ -181,7 +182,7 @@ class Recorder:
         win_h = min(td.h, int(VIDEO_WINDOW_M[1] * td.s)) // 2 * 2
         header = 26
         fps = self.sim.config.lidar.rate_hz
-        writer = cv2.VideoWriter(str(path), cv2.VideoWriter_fourcc(*"mp4v"), fps, (win_w, win_h + header))
+        writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"mp4v"), fps, (win_w, win_h + header))
         if not writer.isOpened():
             raise UserError(f"cannot open a video writer for {path} (OpenCV without an MP4 encoder?)")
         trail = int(3.0 * fps)

@@ -12,6 +12,7 @@ import math
 
 import cv2
 import numpy as np
+from numpy.typing import ArrayLike
 
 from bt_companion.sim.scenario import BoxObstacle, Scenario
 from bt_companion.sim.world import PERSON_DEPTH_M, PERSON_SHOULDER_M, ROBOT_LENGTH_M, ROBOT_WIDTH_M, box_corners
@@ -36,7 +37,7 @@ class TopDown:
         self.w, self.h = w + (w % 2), h + (h % 2) + header_px + (header_px % 2)
         self.header = header_px + (header_px % 2)
 
-    def px(self, xy: np.ndarray) -> np.ndarray:
+    def px(self, xy: ArrayLike) -> np.ndarray:
         """(N, 2) metres -> (N, 2) int pixel coordinates (x right, y down; world y up)."""
         xy = np.asarray(xy, dtype=float).reshape(-1, 2)
         u = (xy[:, 0] - self.x0) * self.s

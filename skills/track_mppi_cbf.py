@@ -16,7 +16,7 @@ from bt_companion.control.costmap import CostmapConfig, LocalCostmap, inflation_
 from bt_companion.control.motion import MotionLimits
 from bt_companion.control.mppi import MPPICBF, ControlResult, MPPIConfig, resolve_device
 from bt_companion.errors import ConfigError
-from bt_companion.model import Goal, RobotState, VelocityCommand
+from bt_companion.model import Goal, RobotState, Track, VelocityCommand
 from bt_companion.settings import declared_settings
 from bt_companion.tree.context import Context
 from bt_companion.tree.skill import Param, ParamError, Skill, config_from, params_from
@@ -186,13 +186,13 @@ class TrackWithMPPICBF(Skill):
             return self._stop(f"robot state is {now - robot.t:.2f} s old (limit {p.state_timeout_s} s)")
         if p.goal_timeout_s > 0 and now - goal.t > p.goal_timeout_s:
             return self._stop(f"goal is {now - goal.t:.2f} s old (limit {p.goal_timeout_s} s)")
-        tracks = self._read("tracks") or ()
+        tracks = self._read_tracks()
         try:
             costmap = self._local_costmap(robot, self._read("obstacles"))
             problem = self.controller.goal_problem(robot, goal, costmap, p.max_goal_distance_m)
             if problem is not None:
                 return self._stop(problem)
-            result = self.controller.command(robot, goal, tuple(tracks), costmap)
+            result = self.controller.command(robot, goal, tracks, costmap)
         except ValueError as exc:
             return self._stop(f"bad input: {exc}")
         self.last_result = result
@@ -229,6 +229,11 @@ class TrackWithMPPICBF(Skill):
             return self.read_input(port)
         except NotImplementedError:
             return None
+
+    def _read_tracks(self) -> tuple[Track, ...]:
+        """The tracks input as a tuple (none: nobody to protect)."""
+        tracks = self._read("tracks")
+        return tuple(tracks) if isinstance(tracks, (tuple, list)) else ()
 
     def _local_costmap(self, robot: RobotState, obstacles: object) -> LocalCostmap | None:
         """Rebuild the costmap when the points change or the robot nears the map's edge."""

@@ -68,6 +68,7 @@ def test_skills_json_and_schema(capsys):
     assert {"Sequence", "Selector", "Timeout", "SubTree", "Stop"} <= variants
 
 
+@pytest.mark.slow
 def test_console_script_version_and_no_traceback_on_yaml_error(write_yaml):
     out = subprocess.run([str(BIN / "bt-companion"), "--version"], capture_output=True, text=True, check=True)
     assert out.stdout.strip().startswith("bt-companion ")

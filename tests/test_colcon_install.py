@@ -10,6 +10,8 @@ from pathlib import Path
 
 import pytest
 
+pytestmark = pytest.mark.slow
+
 REPO = Path(__file__).resolve().parents[1]
 BIN = Path(sys.executable).parent
 SOURCES = ["bt_companion", "skills", "sim", "trees", "prompts", "resource", "package.xml", "setup.py",

@@ -16,6 +16,7 @@ from bt_companion.sim.runner import run_episode
 from bt_companion.tree import Context, ManualClock, Runtime, load_tree
 
 
+@pytest.mark.slow
 def test_companion_stays_with_the_two_who_remain_in_s3():
     result = run_episode("s3_member_leaves", "companion", seed=2, perception="oracle", duration_s=30.0)
     assert result["success"] is True
@@ -26,6 +27,7 @@ def test_companion_stays_with_the_two_who_remain_in_s3():
     assert result["group_id_accuracy"] > 0.9  # member 3 dropped after leaving, 1 and 2 kept
 
 
+@pytest.mark.slow
 def test_companion_through_the_passage_with_lidar_perception():
     result = run_episode("s2_obstacles", "companion", seed=0, perception="lidar", duration_s=25.0)
     assert result["perception"] == "lidar"

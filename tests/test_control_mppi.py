@@ -8,7 +8,7 @@ from dataclasses import replace
 import numpy as np
 import pytest
 import torch
-from hypothesis import HealthCheck, given, settings
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from bt_companion.control.cbf import predict_people
@@ -53,8 +53,8 @@ def test_same_seed_same_commands_other_seed_other_commands():
 PROP_CFG = MPPIConfig(samples=256, horizon=20)
 
 
-@settings(max_examples=200, deadline=None, derandomize=True, database=None,
-          suppress_health_check=[HealthCheck.too_slow])
+@pytest.mark.slow
+@settings(max_examples=200)  # the CI profile (tests/conftest.py): derandomised, no deadline
 @given(
     cross_x=st.floats(1.0, 4.5),
     speed=st.floats(0.4, 1.4),

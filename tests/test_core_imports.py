@@ -5,6 +5,10 @@ from __future__ import annotations
 import subprocess
 import sys
 
+import pytest
+
+pytestmark = pytest.mark.slow
+
 CORE = ["bt_companion.model", "bt_companion.io", "bt_companion.clock", "bt_companion.space",
         "bt_companion.perception", "bt_companion.perception.detect", "bt_companion.perception.track",
         "bt_companion.reasoning.geometric", "bt_companion.reasoning.worker", "bt_companion.reasoning.service",

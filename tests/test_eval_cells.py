@@ -94,6 +94,7 @@ def test_criteria_thresholds_are_not_the_reasoners():
     assert cr.between_angle_deg != cp.between_angle_deg and cr.front_max_m != cp.front_margin_m
 
 
+@pytest.mark.slow
 def test_geometric_beats_baselines_on_the_benchmark():
     rng = np.random.default_rng(0)
 
@@ -115,6 +116,7 @@ def test_geometric_beats_baselines_on_the_benchmark():
     assert g.latency_ms_median_12 is not None
 
 
+@pytest.mark.slow
 def test_command_json_and_errors(tmp_path, capsys):
     out_csv = tmp_path / "cells.csv"
     assert main(["eval-cells", "--json", "--csv", str(out_csv)]) == 0

@@ -91,6 +91,7 @@ def test_bad_file_exit_2_names_file_and_line(tmp_path, capsys):
     assert "groups.txt:2" in err and "77" in err and "Traceback" not in err
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not (DATA / "seq_hotel" / "obsmat.txt").exists(), reason="ETH data not present")
 def test_real_hotel_beats_the_singletons_floor(capsys):
     d = DATA / "seq_hotel"
@@ -103,6 +104,7 @@ def test_real_hotel_beats_the_singletons_floor(capsys):
     assert np.isfinite(r["exact"]["f1"])
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not (DATA / "seq_eth" / "obsmat.txt").exists(), reason="ETH data not present")
 @pytest.mark.parametrize(("sequence", "target"), [("seq_eth", 0.90), ("seq_hotel", 0.88)])
 def test_real_sequences_meet_the_gmitre_targets_with_one_parameter_set(sequence, target, capsys):

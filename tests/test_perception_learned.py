@@ -44,6 +44,7 @@ def _cloud():
     return sensor_to_odom(pts, Pose2D(1.0, 2.0, 0.3), SensorExtrinsic(z=0.4))
 
 
+@pytest.mark.slow
 def test_checkpoint_round_trip_gives_identical_detections(tmp_path):
     model = _random_model()
     path = tmp_path / "pillars.pt"

@@ -71,6 +71,7 @@ def backend(checkpoint) -> TransformersBackend:
                                max_pixels=28 * 28 * 64)
 
 
+@pytest.mark.slow
 def test_loads_on_gpu_when_present(backend):
     assert backend.device == ("cuda" if torch.cuda.is_available() else "cpu")
     assert next(backend.model.parameters()).device.type == backend.device.split(":")[0]
@@ -85,6 +86,7 @@ def test_encode_matches_the_image_grid(backend):
     assert inputs["pixel_values"].shape[0] == int(grid.prod())
 
 
+@pytest.mark.slow
 def test_one_real_generate_through_the_reasoner(backend):
     reasoner = VlmReasoner(backend, image_px=256)
     answer = reasoner.identify_group(group_scene(), previous=None)

@@ -120,7 +120,7 @@ def run(args: argparse.Namespace) -> int:
         members = truth
     else:
         answer = GeometricReasoner().identify_group(scene, None)
-        members = answer.group.members if answer.ok else frozenset()
+        members = answer.group.members if answer.ok and answer.group is not None else frozenset()
     if not members:
         raise UserError(f"no companion member is visible at t={args.t:g} s: the interaction-space picture "
                         f"needs a group (wrote only {group_png})")

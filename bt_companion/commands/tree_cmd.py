@@ -71,7 +71,7 @@ def run(args: argparse.Namespace) -> int:
             if shutil.which("dot") is None:
                 raise UserError(f"writing {suffix} needs Graphviz's 'dot' program (apt install graphviz); "
                                 f"write a .dot file instead")
-            (graph.write_png if suffix == ".png" else graph.write_svg)(str(path))
+            graph.write(str(path), format=suffix[1:])  # what pydot's write_png/write_svg do
     except OSError as exc:
         raise UserError(f"cannot write {path}: {exc.strerror or exc}") from None
     print(f"wrote {path}")

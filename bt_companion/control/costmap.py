@@ -76,7 +76,8 @@ class LocalCostmap:
 
     @property
     def shape(self) -> tuple[int, int]:
-        return self.grid.shape  # type: ignore[return-value]
+        nx, ny = self.grid.shape
+        return int(nx), int(ny)
 
     @classmethod
     def empty(cls, center: tuple[float, float], config: CostmapConfig | None = None) -> LocalCostmap:

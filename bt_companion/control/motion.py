@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import torch
@@ -45,6 +45,10 @@ class MotionLimits:
     ax_max: float = setting(2.0, "forward acceleration limit (m/s^2)", above=0.0)
     ay_max: float = setting(2.0, "lateral acceleration limit (m/s^2)", above=0.0)
     aw_max: float = setting(3.0, "yaw acceleration limit (rad/s^2)", above=0.0)
+    # the bound vectors, derived in __post_init__ (not constructor arguments, not compared)
+    _v_min: np.ndarray = field(init=False, repr=False, compare=False)
+    _v_max: np.ndarray = field(init=False, repr=False, compare=False)
+    _a_max: np.ndarray = field(init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
         check_settings(self)

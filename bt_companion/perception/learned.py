@@ -88,9 +88,12 @@ class PillarNet(nn.Module):
         self.up2 = nn.Sequential(
             nn.ConvTranspose2d(2 * b, b, 2, stride=2, bias=False), nn.BatchNorm2d(b), nn.ReLU(inplace=True)
         )
-        self.head = nn.Sequential(_conv(2 * b, b), nn.Conv2d(b, 3, 1))
+        head_conv = _conv(2 * b, b)
+        head_out = nn.Conv2d(b, 3, 1)
+        self.head = nn.Sequential(head_conv, head_out)
+        assert head_out.bias is not None  # Conv2d's bias=True default
         with torch.no_grad():  # CenterNet's prior: start with a low person probability everywhere
-            self.head[-1].bias[0].fill_(-2.19)
+            head_out.bias[0].fill_(-2.19)
 
     def forward(self, features: torch.Tensor, mask: torch.Tensor, coords: torch.Tensor) -> torch.Tensor:
         """features (P, N, 8), mask (P, N) bool, coords (P, 2) long (ix, iy) -> (3, G, G) head maps."""

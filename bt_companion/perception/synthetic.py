@@ -63,8 +63,8 @@ def ray_directions(n_azimuth: int = 500, n_elevation: int = 40, fov_down_deg: fl
     """(n_azimuth * n_elevation, 3) unit ray directions covering the field of view."""
     az = np.linspace(-math.pi, math.pi, n_azimuth, endpoint=False)
     el = np.radians(np.linspace(fov_down_deg, fov_up_deg, n_elevation))
-    a, e = np.meshgrid(az, el, indexing="ij")
-    a, e = a.ravel(), e.ravel()
+    grid_a, grid_e = np.meshgrid(az, el, indexing="ij")
+    a, e = grid_a.ravel(), grid_e.ravel()
     return np.stack([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)], axis=1)
 
 

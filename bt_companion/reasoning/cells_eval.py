@@ -82,9 +82,11 @@ class GeneratedScene:
     query_times: tuple[float, ...]
 
     def members_at(self, t: float) -> frozenset[int]:
-        if self.kind == "leave" and self.event_t is not None and t >= self.event_t:
+        if self.event_id is None or self.event_t is None or t < self.event_t:
+            return self.base_members
+        if self.kind == "leave":
             return self.base_members - {self.event_id}
-        if self.kind == "join" and self.event_t is not None and t >= self.event_t:
+        if self.kind == "join":
             return self.base_members | {self.event_id}
         return self.base_members
 
@@ -314,7 +316,8 @@ class Verdict:
         return self.valid and self.no_interference and self.smooth_social
 
 
-def _group_frame(gs: GeneratedScene, i: int, members: frozenset[int]) -> tuple[np.ndarray, float, bool]:
+def _group_frame(gs: GeneratedScene, i: int, members: frozenset[int]) -> tuple[np.ndarray, float, float]:
+    """The group's centre, heading and speed at sample ``i``."""
     rows = [p for p, pid in enumerate(gs.ids) if pid in members and gs.present[p, i]]
     c = gs.pos[rows, i].mean(axis=0)
     v = gs.vel[rows, i].mean(axis=0)

@@ -95,7 +95,7 @@ class GroupQuestion(Question[GroupTick, Group]):
         return answer
 
     def accept_fallback(self, answer: GroupAnswer, tick: GroupTick) -> Group | Rejected:
-        members = answer.group.members & tick.live if answer.ok else frozenset()
+        members = answer.group.members & tick.live if answer.ok and answer.group is not None else frozenset()
         if not members:
             return Rejected(answer.error or "no members")
         return Group(members=frozenset(members), t=tick.scene.t)
@@ -174,10 +174,10 @@ class CellQuestion(Question[CellTick, Cell]):
 
     def fallback_still_valid(self, answer: CellAnswer, tick: CellTick) -> bool:
         """A cached cell that is no longer safe in the live grid is asked for again."""
-        return answer.ok and tick.space.is_safe(answer.cell.row, answer.cell.col)
+        return answer.ok and answer.cell is not None and tick.space.is_safe(answer.cell.row, answer.cell.col)
 
     def accept_fallback(self, answer: CellAnswer, tick: CellTick) -> Cell | Rejected:
-        if not answer.ok:
+        if not answer.ok or answer.cell is None:  # ok means a cell; the test narrows the type
             return Rejected(f"{answer.error or 'no safe cell'} (fixed cell takes over)")
         try:
             return check_cell(answer.cell.row, answer.cell.col, tick.space)

@@ -24,6 +24,7 @@ heading-aligned and the global frame alike.
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import cv2
@@ -33,6 +34,7 @@ from bt_companion.model import Cell, Group, Scene
 from bt_companion.reasoning.parse import GridLike
 
 # BGR colours.
+Colour = tuple[int, int, int]
 WHITE = (255, 255, 255)
 BLACK = (0, 0, 0)
 GRID = (225, 225, 225)
@@ -64,7 +66,7 @@ ROBOT_SIZE_M = 0.6      # Scout Mini footprint ~0.61 x 0.58 m
 ARROW_S = 0.6           # a velocity arrow is as long as the distance walked in this time
 
 
-def person_colours(ids: object) -> dict[int, tuple[int, int, int]]:
+def person_colours(ids: Iterable[int]) -> dict[int, tuple[int, int, int]]:
     """A colour per ID, by rank among ``ids``: distinct for up to 12 people in one scene.
 
     Ranking (rather than ``id % 12``) keeps IDs 2 and 14 apart; both pictures of one scene
@@ -81,7 +83,7 @@ def encode_png(image: np.ndarray) -> bytes:
     return buf.tobytes()
 
 
-def _text(img: np.ndarray, text: str, org: tuple[int, int], scale: float, colour=BLACK, thick: int = 1,
+def _text(img: np.ndarray, text: str, org: tuple[int, int], scale: float, colour: Colour = BLACK, thick: int = 1,
           box: bool = False, centre: bool = False) -> None:
     """Text at ``org`` (baseline-left, or centre), optionally on a white box for legibility."""
     (w, h), base = cv2.getTextSize(text, FONT, scale, thick)
@@ -187,7 +189,8 @@ class _Labels:
         self.busy[y0:y1, x0:x1] = 1
 
 
-def _draw_body(img: np.ndarray, centre_px: np.ndarray, radius_px: float, colour, hollow: bool = False) -> None:
+def _draw_body(img: np.ndarray, centre_px: np.ndarray, radius_px: float, colour: Colour,
+               hollow: bool = False) -> None:
     if hollow:
         cv2.circle(img, _ipt(centre_px), int(round(radius_px)), colour, 3, cv2.LINE_AA)
         return

@@ -23,6 +23,8 @@ import threading
 from collections.abc import Sequence
 from typing import Any
 
+import numpy as np
+
 from bt_companion.io import SensorExtrinsic, SensorFrame
 from bt_companion.model import RobotState, VelocityCommand
 
@@ -45,7 +47,7 @@ class RosRobotIO:
         self._twist_type = Twist
         self._extrinsic = extrinsic
         self._lock = threading.Lock()
-        self._points = None
+        self._points: np.ndarray | None = None
         self._points_t: float | None = None
         self._robot = RobotState(t=0.0, x=0.0, y=0.0, yaw=0.0)
         self._pub = node.create_publisher(Twist, "cmd_vel", 10)
@@ -156,12 +158,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
     from rclpy.exceptions import ParameterException
     from rclpy.executors import SingleThreadedExecutor
+    from rclpy.signals import SignalHandlerOptions
 
     from bt_companion.config import load_run_config
     from bt_companion.errors import UserError
     from bt_companion.tree import Context, Runtime, load_tree
 
-    rclpy.init(args=[sys.argv[0], *argv])
+    # Ctrl-C must stop the robot: with rclpy's own handler the context is gone before the
+    # final zero command; without it, SIGINT is a KeyboardInterrupt and the zero goes out.
+    rclpy.init(args=[sys.argv[0], *argv], signal_handler_options=SignalHandlerOptions.NO)
     node = rclpy.create_node("companion")
     try:
         params = {

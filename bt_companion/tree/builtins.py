@@ -84,6 +84,10 @@ class Guard(Behaviour):
         self.status = new_status
         yield self
 
+    def update(self) -> common.Status:
+        """Never called: ``tick`` above decides the status (Behaviour declares update abstract)."""
+        return self.status
+
     def stop(self, new_status: common.Status = common.Status.INVALID) -> None:
         for node in (self.child, self.condition):
             stoppable = node.status == common.Status.RUNNING or new_status == common.Status.INVALID
