@@ -1,4 +1,4 @@
-"""Episode metrics (DESIGN.md "Metrics", a contract), computed from ground truth.
+"""Episode metrics (docs/ARCHITECTURE.md, "Formats and contracts": Metrics), computed from ground truth.
 
 Definitions as implemented (distances are centre to centre, robot base centre to a person's
 centre, in the world frame; every time integral is over the physics steps, each step weighted

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bt_companion.model import RobotState, VelocityCommand
+from bt_companion.model import RobotState, VelocityCommand, wrap_angle
 
 
 @dataclass(frozen=True)
@@ -102,7 +102,7 @@ class Robot:
     def apply(self, pose_vel: tuple[float, float, float, float, float, float], dt: float) -> None:
         """Commit a proposed state and update odometry from the (noisy) measured velocity."""
         self.x, self.y, yaw, self.vx, self.vy, self.wz = pose_vel
-        self.yaw = (yaw + math.pi) % (2 * math.pi) - math.pi
+        self.yaw = wrap_angle(yaw)
         mvx, mvy, mwz = self.vx, self.vy, self.wz
         if self.odom_noise > 0:
             n = self.rng.normal(0.0, self.odom_noise, size=3)
@@ -111,7 +111,7 @@ class Robot:
             mwz += n[2] * (abs(mwz) + 0.05 * math.hypot(mvx, mvy))  # slip also turns the base
         self.mvx, self.mvy, self.mwz = mvx, mvy, mwz
         self.ox, self.oy, oyaw = _integrate(self.ox, self.oy, self.oyaw, mvx, mvy, mwz, dt)
-        self.oyaw = (oyaw + math.pi) % (2 * math.pi) - math.pi
+        self.oyaw = wrap_angle(oyaw)
 
     def block(self) -> None:
         """The proposed motion was into an obstacle: the base stays where it is and stops."""

@@ -1,4 +1,4 @@
-"""Run one episode: a scenario, a tree and a seed in, the metrics (DESIGN.md contract) out.
+"""Run one episode: a scenario, a tree and a seed in, the metrics (docs/ARCHITECTURE.md, a contract) out.
 
 The runner builds ``Context(io=SimIO, clock=SimClock, config)`` and the tree runtime; the
 runtime's loop ticks the tree and calls ``clock.sleep_until`` for the next tick, which steps
@@ -148,7 +148,7 @@ def run_episode(
         wall = time.perf_counter() - wall0
         result: dict[str, Any] = sim.metrics.result(sim.event_list())
         rs = seen["stats"]
-        result.update({  # the keys of DESIGN.md's Metrics contract, then documented extensions
+        result.update({  # the keys of the Metrics contract (docs/ARCHITECTURE.md), then documented extensions
             "reasoner_calls": _num(_stat(rs, "calls", "reasoner_calls")) if rs is not None else None,
             "reasoner_latency_s": _num(_stat(rs, "latency_s", "mean_latency_s", "reasoner_latency_s"))
             if rs is not None else None,

@@ -1,4 +1,4 @@
-"""Scenario files (DESIGN.md "Scenario YAML format", a contract): load, validate, jitter.
+"""Scenario files (docs/ARCHITECTURE.md, "Formats and contracts": Scenario YAML format): load, validate, jitter.
 
 Why a hand-written validator on ``yaml.compose`` nodes rather than ``yaml.safe_load`` plus a
 schema library: every error must name the file, the line and the field

@@ -1,4 +1,4 @@
-"""Metric definitions (DESIGN.md Metrics) on hand-made inputs: lag, distances, Jaccard, delays."""
+"""Metric definitions (docs/ARCHITECTURE.md Metrics) on hand-made inputs: lag, distances, Jaccard, delays."""
 
 from __future__ import annotations
 

@@ -3,7 +3,7 @@
     bt-companion eval-groups --obsmat PATH --groups PATH [--window-s 3.2] [--stride-s 1.6]
                              [--predictions-out FILE.csv] [--json]
 
-(DESIGN.md, "Group identification on real data", contract.) Each window's people are
+(docs/ARCHITECTURE.md, "Group identification on real data", contract.) Each window's people are
 partitioned by ``GeometricReasoner.partition`` with its built-in parameter set (the same for
 every sequence), and scored with G-MITRE precision/recall/F1 (Solera et al., TPAMI 2016)
 and exact-group F1, beside the all-singletons floor. The reasoner looks at each person's

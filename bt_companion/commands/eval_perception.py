@@ -23,7 +23,7 @@ import sys
 import numpy as np
 
 from bt_companion.errors import UserError
-from bt_companion.model import VelocityCommand
+from bt_companion.model import VelocityCommand, wrap_angle
 from bt_companion.perception.factory import DETECTORS, make_detector
 from bt_companion.perception.metrics import TrackingScore, combine
 from bt_companion.perception.pipeline import PeoplePerception
@@ -105,7 +105,7 @@ class _Companion:
         if speed > 1.4:
             vel *= 1.4 / speed
         yaw = sim.robot.yaw
-        wz = 2.0 * math.atan2(math.sin(self.heading - yaw), math.cos(self.heading - yaw))
+        wz = 2.0 * wrap_angle(self.heading - yaw)
         cy, sy = math.cos(yaw), math.sin(yaw)
         return VelocityCommand(vx=cy * vel[0] + sy * vel[1], vy=-sy * vel[0] + cy * vel[1], wz=wz)
 

@@ -28,7 +28,7 @@ import numpy as np
 
 from bt_companion.commands import output_dir
 from bt_companion.errors import UserError
-from bt_companion.model import Group, Scene, VelocityCommand
+from bt_companion.model import Group, Scene, VelocityCommand, wrap_angle
 
 PACE_GAP_M = 1.2
 PACE_STEP_S = 0.1
@@ -69,7 +69,7 @@ def _pace(sim, io) -> None:
     if norm > 1.5:
         v = v * (1.5 / norm)
     c, s = math.cos(robot.yaw), math.sin(robot.yaw)
-    yaw_err = math.atan2(math.sin(heading - robot.yaw), math.cos(heading - robot.yaw))
+    yaw_err = wrap_angle(heading - robot.yaw)
     wz = float(np.clip(2.0 * yaw_err, -2.0, 2.0))
     io.command(VelocityCommand(vx=c * v[0] + s * v[1], vy=-s * v[0] + c * v[1], wz=wz))
 

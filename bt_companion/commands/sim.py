@@ -1,7 +1,7 @@
 """``bt-companion sim``: run one simulated episode of a tree on a scenario and print its metrics.
 
 ``bt-companion sim --scenario NAME|FILE --tree FILE --seed N [--perception lidar|oracle]
-[--json] [--record DIR]`` (issue 3, DESIGN.md "Metrics"). With ``--json`` the output is one
+[--json] [--record DIR]`` (issue 3, docs/ARCHITECTURE.md "Metrics"). With ``--json`` the output is one
 JSON object with the contract's keys; without it the same values, one per line.
 """
 

@@ -1,4 +1,4 @@
-"""The Reasoner protocol (DESIGN.md contract) and the answers every backend returns.
+"""The Reasoner protocol (docs/ARCHITECTURE.md, a contract) and the answers every backend returns.
 
 A reasoner answers the two questions that need judgement: who is the companion group,
 and which cell of the interaction space the robot should walk in. A VLM and the

@@ -1,7 +1,7 @@
 """Reasoner profiles: the run config's ``reasoners:`` mapping, resolved and built.
 
 A skill's ``reasoner:`` parameter names a profile (``vlm``, ``local``, ``offline``), so a
-tree never holds a URL, a model name or a key (DESIGN.md, Reasoners contract)::
+tree never holds a URL, a model name or a key (docs/ARCHITECTURE.md, Reasoners contract)::
 
     reasoners:
       vlm:     {backend: openai, base_url: "https://...", model: gemini-2.5-flash-lite,
@@ -46,7 +46,7 @@ from bt_companion.reasoning.backends import WORKER_KEYS, get_backend
 
 log = logging.getLogger(__name__)
 
-#: The backend of the default ``offline`` profile, and of every profile's fallback (DESIGN.md).
+#: The backend of the default ``offline`` profile, and of every profile's fallback (docs/ARCHITECTURE.md).
 FALLBACK_BACKEND = "geometric"
 DEFAULT_PROFILE = "offline"
 

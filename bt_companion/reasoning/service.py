@@ -41,7 +41,7 @@ class ReasonerService:
             self.reasoner = reasoner if reasoner is not None else build_reasoner(profile)
         except TypeError as exc:  # a config value of the wrong kind reached a constructor
             raise ConfigError(f"config reasoners.{profile.name}: {exc}") from None
-        # The fallback is the geometric reasoner (DESIGN.md); a profile of that backend is its own.
+        # The fallback is the geometric reasoner (docs/ARCHITECTURE.md); a profile of that backend is its own.
         self.is_geometric = profile.backend == FALLBACK_BACKEND
         if fallback is not None:
             self.fallback = fallback
@@ -108,7 +108,7 @@ class ReasonerService:
         self._fallback_flags[question] = fallback
 
     def stats(self) -> dict[str, Any]:
-        """The numbers a run reports (DESIGN.md metrics: reasoner_calls, reasoner_latency_s, fallback_s)."""
+        """The numbers a run reports (docs/ARCHITECTURE.md metrics: reasoner_calls, reasoner_latency_s, fallback_s)."""
         latencies = [x for ch in self.channels.values() for x in ch.stats.latency_s]
         rejections = getattr(self.reasoner, "rejections", None)
         return {

@@ -2,7 +2,7 @@
 
 A VLM takes 0.7-4 s to answer (paper); the tree ticks at 10-20 Hz. So a skill never calls a
 VLM reasoner directly: it *submits* a question to a :class:`QuestionChannel` and, on later
-ticks, *polls* it for an answer. The rules (DESIGN.md, "The companion tree"):
+ticks, *polls* it for an answer. The rules (docs/ARCHITECTURE.md, "One tick"):
 
 - one request in flight per question; a request submitted while one is in flight waits as
   the *pending* one, and a newer submission replaces it (the newest scene wins; the

@@ -1,4 +1,4 @@
-"""Build a py_trees tree from a ``bt_companion/1`` YAML file (DESIGN.md, Tree YAML format).
+"""Build a py_trees tree from a ``bt_companion/1`` YAML file (docs/ARCHITECTURE.md, Tree YAML format).
 
 The loader checks everything it can before anything global happens: node types against
 the built-ins and the skill registry, parameters against each skill's declaration,
