@@ -54,6 +54,5 @@ def sim_registry() -> SkillRegistry:
     """The installed skills plus Drive and BelieveGroup."""
     registry = SkillRegistry.from_entry_points()
     extra = SkillRegistry.from_classes({"Drive": Drive, "BelieveGroup": BelieveGroup})
-    registry.providers.update(extra.providers)
-    registry._loaded.update(extra._loaded)
+    registry.extend(extra)
     return registry

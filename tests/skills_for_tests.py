@@ -102,6 +102,5 @@ def registry_with_test_skills() -> SkillRegistry:
     registry = SkillRegistry.from_entry_points()
     extra = SkillRegistry.from_classes({"Produce": Produce, "Scale": Scale, "WriteText": WriteText,
                                         "Lifecycle": Lifecycle})
-    registry.providers.update(extra.providers)
-    registry._loaded.update(extra._loaded)
+    registry.extend(extra)
     return registry

@@ -37,12 +37,11 @@ from __future__ import annotations
 import dataclasses
 import math
 from collections.abc import Iterable, Mapping
-from dataclasses import dataclass, field
-from importlib import metadata
+from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any, ClassVar
 
 from bt_companion.errors import ConfigError, did_you_mean
-from bt_companion.plugins import Provider, load_entry_point, scan_entry_points
+from bt_companion.plugins import PluginRegistry, Provider
 from bt_companion.settings import DeclaredSetting, declared_settings, describe_declaration
 
 if TYPE_CHECKING:
@@ -234,37 +233,15 @@ def describe_option(decl: DeclaredSetting) -> dict[str, Any]:
 BackendProvider = Provider
 
 
-@dataclass
-class BackendRegistry:
+class BackendRegistry(PluginRegistry["ReasonerBackend"]):
     """Backend names -> providers, with the declarations loaded on first use."""
 
-    providers: dict[str, Provider]
-    _entry_points: dict[str, metadata.EntryPoint] = field(default_factory=dict, repr=False)
-    _loaded: dict[str, ReasonerBackend] = field(default_factory=dict, repr=False)
-
-    @classmethod
-    def from_entry_points(cls, group: str = ENTRY_POINT_GROUP) -> BackendRegistry:
-        providers, eps = scan_entry_points(group, kind="reasoner backend", error=BackendError)
-        return cls(providers=providers, _entry_points=eps)
-
-    @classmethod
-    def from_classes(cls, classes: Mapping[str, type[ReasonerBackend]]) -> BackendRegistry:
-        """A registry of given classes (tests, embedding) without entry points."""
-        registry = cls(providers={k: Provider.in_process(k, c) for k, c in classes.items()})
-        for name, backend_cls in classes.items():
-            registry._loaded[name] = _instantiate(name, backend_cls, registry.providers[name])
-        return registry
-
-    def names(self) -> list[str]:
-        return sorted(self.providers)
-
-    def __contains__(self, name: object) -> bool:
-        return name in self.providers
+    GROUP = ENTRY_POINT_GROUP
+    KIND = "reasoner backend"
+    ERROR = BackendError
 
     def get(self, name: Any, where: str = "reasoner") -> ReasonerBackend:
         """The declaration of backend ``name``; ConfigError (naming ``where``) if there is none."""
-        if isinstance(name, str) and name in self._loaded:
-            return self._loaded[name]
         if not isinstance(name, str) or name not in self.providers:
             if not self.providers:
                 raise BackendError(
@@ -274,11 +251,10 @@ class BackendRegistry:
             shown = repr(name) if name is None or (isinstance(name, str) and len(name) <= 40) else _shown(name)
             hint = did_you_mean(name, self.providers) if isinstance(name, str) else ""
             raise ConfigError(f"{where}: backend must be one of {self.names()} (installed), got {shown}{hint}")
-        provider = self.providers[name]
-        loaded: Any = load_entry_point(self._entry_points[name], provider, kind="reasoner backend", error=BackendError)
-        backend = _instantiate(name, loaded, provider)
-        self._loaded[name] = backend
-        return backend
+        return self.load(name)
+
+    def accept(self, name: str, loaded: Any, provider: Provider) -> ReasonerBackend:
+        return _instantiate(name, loaded, provider)
 
 
 def _instantiate(name: str, loaded: Any, provider: Provider) -> ReasonerBackend:

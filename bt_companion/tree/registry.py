@@ -8,14 +8,12 @@ broken plugin only matters to a tree that uses it.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from importlib import metadata
 from typing import Any
 
 from py_trees.ports import PortInformation
 
 from bt_companion.errors import UserError
-from bt_companion.plugins import Provider, load_entry_point, scan_entry_points
+from bt_companion.plugins import PluginRegistry, Provider
 from bt_companion.tree.skill import Param, Skill, did_you_mean
 
 ENTRY_POINT_GROUP = "bt_companion.skills"
@@ -28,48 +26,31 @@ class RegistryError(UserError):
 SkillProvider = Provider  # the name this module used before the shared plugins module
 
 
-@dataclass
-class SkillRegistry:
+class SkillRegistry(PluginRegistry[type[Skill]]):
     """Skill ids -> providers, with the classes loaded on first use."""
 
-    providers: dict[str, Provider]
-    _entry_points: dict[str, metadata.EntryPoint] = field(default_factory=dict, repr=False)
-    _loaded: dict[str, type[Skill]] = field(default_factory=dict, repr=False)
-
-    @classmethod
-    def from_entry_points(cls, group: str = ENTRY_POINT_GROUP) -> SkillRegistry:
-        providers, eps = scan_entry_points(group, kind="skill id", error=RegistryError)
-        return cls(providers=providers, _entry_points=eps)
-
-    @classmethod
-    def from_classes(cls, classes: dict[str, type[Skill]]) -> SkillRegistry:
-        """A registry of given classes (tests, embedding) without entry points."""
-        registry = cls(providers={k: Provider.in_process(k, c) for k, c in classes.items()})
-        registry._loaded.update(classes)
-        return registry
+    GROUP = ENTRY_POINT_GROUP
+    KIND = "skill"
+    NAME_KIND = "skill id"
+    ERROR = RegistryError
 
     def ids(self) -> list[str]:
-        return sorted(self.providers)
-
-    def __contains__(self, skill_id: object) -> bool:
-        return skill_id in self.providers
+        return self.names()
 
     def suggestion(self, skill_id: str, extra: list[str] | None = None) -> str:
         return did_you_mean(skill_id, [*self.providers, *(extra or [])])
 
     def get(self, skill_id: str) -> type[Skill]:
         """The skill class for ``skill_id``; RegistryError if it cannot be loaded."""
-        if skill_id in self._loaded:
-            return self._loaded[skill_id]
-        provider = self.providers.get(skill_id)
-        if provider is None:
+        if skill_id not in self.providers:
             raise RegistryError(f"unknown skill '{skill_id}'{self.suggestion(skill_id)}")
-        loaded: Any = load_entry_point(self._entry_points[skill_id], provider, kind="skill", error=RegistryError)
+        return self.load(skill_id)
+
+    def accept(self, name: str, loaded: Any, provider: Provider) -> type[Skill]:
         if not (isinstance(loaded, type) and issubclass(loaded, Skill)):
             raise RegistryError(
-                f"skill '{skill_id}' from {provider.describe()} is not a bt_companion.tree.skill.Skill subclass"
+                f"skill '{name}' from {provider.describe()} is not a bt_companion.tree.skill.Skill subclass"
             )
-        self._loaded[skill_id] = loaded
         return loaded
 
 
