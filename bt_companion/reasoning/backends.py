@@ -19,7 +19,7 @@ pyproject; nothing in bt_companion changes::
         '''Answers every question with the same thing.'''
         Options = EchoOptions
 
-        def build(self, options: EchoOptions, profile: ReasonerProfile) -> Reasoner:
+        def build(self, options: EchoOptions, profile: ProfileInfo) -> Reasoner:
             return EchoReasoner(options.reply)
 
 The entry point's name is the backend's name in a profile (``{backend: echo, reply: hi}``).
@@ -38,14 +38,19 @@ import dataclasses
 import math
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import Any, ClassVar, Protocol
 
 from bt_companion.errors import ConfigError, did_you_mean
 from bt_companion.plugins import PluginRegistry, Provider
 from bt_companion.settings import DeclaredSetting, declared_settings, describe_declaration
 
-if TYPE_CHECKING:
-    from bt_companion.reasoning.profiles import ReasonerProfile
+
+class ProfileInfo(Protocol):
+    """What a backend reads of the profile it is built for (a ``profiles.ReasonerProfile``)."""
+
+    @property
+    def name(self) -> str: ...
+
 
 ENTRY_POINT_GROUP = "bt_companion.reasoners"
 
@@ -96,7 +101,7 @@ class ReasonerBackend:
         """How often the skills re-ask, unless the profile sets ``period_s``."""
         return 1.0
 
-    def build(self, options: Any, profile: ReasonerProfile) -> Any:
+    def build(self, options: Any, profile: ProfileInfo) -> Any:
         """The Reasoner (``identify_group``, ``select_cell``, ``name``) for validated ``options``."""
         raise NotImplementedError(f"reasoner backend {type(self).__name__} does not define build()")
 
@@ -309,6 +314,7 @@ __all__ = [
     "BackendProvider",
     "BackendRegistry",
     "NoOptions",
+    "ProfileInfo",
     "ReasonerBackend",
     "check_value",
     "describe_option",

@@ -38,21 +38,18 @@ import math
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
-from typing import TYPE_CHECKING, Any, ClassVar
+from typing import Any, ClassVar
 
 import numpy as np
 
 from bt_companion.errors import ConfigError
 from bt_companion.model import Cell, Group, Scene
-from bt_companion.reasoning.backends import ReasonerBackend
+from bt_companion.reasoning.backends import ProfileInfo, ReasonerBackend
 from bt_companion.reasoning.base import CellAnswer, GroupAnswer
 from bt_companion.reasoning.grouping import PartitionParams, cluster, pair_cost, pair_stats
 from bt_companion.reasoning.grouping import partition as partition_scene
 from bt_companion.settings import setting
 from bt_companion.space import InteractionSpace
-
-if TYPE_CHECKING:
-    from bt_companion.reasoning.profiles import ReasonerProfile
 
 BACKEND = "geometric"
 
@@ -476,7 +473,7 @@ class GeometricReasonerBackend(ReasonerBackend):
     def default_period_s(self, options: Any) -> float:
         return 0.5
 
-    def build(self, options: Any, profile: ReasonerProfile) -> GeometricReasoner:
+    def build(self, options: Any, profile: ProfileInfo) -> GeometricReasoner:
         return GeometricReasoner(**dict(options.params or {}))
 
 

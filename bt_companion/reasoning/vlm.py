@@ -22,14 +22,13 @@ import numpy as np
 from bt_companion.clock import Clock, WallClock
 from bt_companion.model import Cell, Group, Scene
 from bt_companion.reasoning import render
-from bt_companion.reasoning.backends import ReasonerBackend
+from bt_companion.reasoning.backends import ProfileInfo, ReasonerBackend
 from bt_companion.reasoning.base import CellAnswer, GroupAnswer
 from bt_companion.reasoning.parse import AnswerRejected, RejectionCounter, parse_cell, parse_group
 from bt_companion.reasoning.prompts import format_ids, load_prompt
 from bt_companion.settings import setting
 
 if TYPE_CHECKING:
-    from bt_companion.reasoning.profiles import ReasonerProfile
     from bt_companion.space import InteractionSpace
 
 log = logging.getLogger(__name__)
@@ -232,6 +231,6 @@ class VlmReasonerBackend(ReasonerBackend):
         own = {f.name for f in fields(VlmOptions)}
         return {f.name: getattr(options, f.name) for f in fields(options) if f.name not in own}
 
-    def build(self, options: Any, profile: ReasonerProfile) -> VlmReasoner:
+    def build(self, options: Any, profile: ProfileInfo) -> VlmReasoner:
         client = self.client(options)
         return VlmReasoner(client, name=f"{profile.name}({client.name})", image_px=options.image_px)

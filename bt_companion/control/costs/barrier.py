@@ -20,7 +20,7 @@ import torch
 from bt_companion.control.costs.base import CostContext, CostTerm, Rollout, Scalars, Workspace
 
 if TYPE_CHECKING:
-    from bt_companion.control.mppi import MPPIConfig
+    from bt_companion.control.mppi_config import MPPIConfig
 
 # The fused path pads people to a multiple of this with far-away dummies, so a person
 # stepping into range does not change the compiled graph's shapes (no recompiling).

@@ -35,7 +35,7 @@ import torch
 from bt_companion.control.costmap import LocalCostmap
 
 if TYPE_CHECKING:
-    from bt_companion.control.mppi import MPPIConfig
+    from bt_companion.control.mppi_config import MPPIConfig
 
 
 class Rollout(NamedTuple):

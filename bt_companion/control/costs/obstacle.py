@@ -17,7 +17,7 @@ import torch
 from bt_companion.control.costs.base import CostContext, CostTerm, Rollout, Scalars, Workspace
 
 if TYPE_CHECKING:
-    from bt_companion.control.mppi import MPPIConfig
+    from bt_companion.control.mppi_config import MPPIConfig
 
 # the fused path's stand-in grid when there is no costmap: a fixed shape, so no recompiling
 _EMPTY_GRID_CELLS = 100

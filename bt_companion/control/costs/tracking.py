@@ -18,7 +18,7 @@ import torch
 from bt_companion.control.costs.base import CostContext, CostTerm, Rollout, Scalars, Workspace
 
 if TYPE_CHECKING:
-    from bt_companion.control.mppi import MPPIConfig
+    from bt_companion.control.mppi_config import MPPIConfig
 
 
 class TrackingCost(CostTerm):
