@@ -34,7 +34,8 @@ class IdentifyGroup(ReasonerSkill):
         "scene": PortInformation(data_type=Scene, required=False, description="the scene the group is about"),
         **ReasonerSkill.OUTPUT_PORTS,
     }
-    PARAMETERS = {**ReasonerSkill.PARAMETERS, **params_from(GroupQuestionConfig, only=("near_m", "hold_s"))}
+    PARAMETERS = {**ReasonerSkill.PARAMETERS,
+                  **params_from(GroupQuestionConfig, only=("near_m", "hold_s", "check_evidence"))}
 
     def tick_inputs(self, scene: Scene) -> GroupTick:
         return GroupTick(scene=scene)

@@ -183,10 +183,10 @@ def test_slow_vlm_never_delays_a_tick_and_fallback_engages_and_releases(tmp_path
         assert get("/group").members == frozenset({1, 2, 3})  # the geometric answer meanwhile
         assert vlm.calls == 1  # one request in flight, not one per tick
 
-        vlm.release.set()  # the VLM answers {1, 2}
+        vlm.release.set()  # the VLM answers {1, 2}, and the tracks agree: member 3 has turned away
         wait_for(lambda: not rt.context.services["reasoner:vlm"].channels["group"].busy
                  or rt.context.services["reasoner:vlm"].channels["group"].poll() is not None)
-        publish(scene_at(clock.now()))
+        publish(scene_at(clock.now(), leaver_turns_at=clock.now() - 1.5))
         rt.tick_once()
         assert get("/group_source") == "vlm:openai"  # the fallback is released
         assert get("/reasoner_stats")["fallback"] == {}  # ...and diagnostics see it released
@@ -203,6 +203,37 @@ def test_slow_vlm_never_delays_a_tick_and_fallback_engages_and_releases(tmp_path
         assert stats["fallback"] == {"group": True}
     finally:
         vlm.release.set()
+        rt.shutdown()
+
+
+def _answered(rt: Runtime) -> bool:
+    channel = rt.context.services["reasoner:vlm"].channels["group"]
+    return not channel.busy or channel.poll() is not None
+
+
+def test_a_well_formed_answer_naming_a_passer_by_does_not_steer(tmp_path):
+    """The VLM names person 9 (walking the other way): the tree keeps to 1, 2, 3."""
+    clock = ManualClock(5.0)
+    vlm = StandInVlm()
+    vlm.mode, vlm.members = "ok", frozenset({1, 2, 3})
+    rt = make_runtime(tmp_path, GROUP_TREE, vlm, clock, period_s=0.5)
+    try:
+        for _ in range(3):
+            publish(scene_at(clock.now()))
+            rt.tick_once()
+            wait_for(lambda: _answered(rt))
+            clock.advance(0.1)
+        vlm.members = frozenset({1, 2, 3, 9})
+        for _ in range(15):
+            publish(scene_at(clock.now()))
+            rt.tick_once()
+            wait_for(lambda: _answered(rt))
+            clock.advance(0.1)
+        publish(scene_at(clock.now()))
+        rt.tick_once()
+        assert vlm.calls >= 3 and get("/group_source") == "vlm:openai"
+        assert get("/group").members == frozenset({1, 2, 3})
+    finally:
         rt.shutdown()
 
 

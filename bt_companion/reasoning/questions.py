@@ -7,6 +7,7 @@ IdentifyGroup and SelectCell are thin adapters that read ports, call ``step`` an
 
 from __future__ import annotations
 
+import logging
 import math
 from dataclasses import dataclass
 from typing import Any
@@ -14,12 +15,15 @@ from typing import Any
 import numpy as np
 
 from bt_companion.model import STANDING_SPEED_MPS, Cell, Group, Scene
-from bt_companion.reasoning.asking import AskConfig, Choice, Question, Rejected
+from bt_companion.reasoning.asking import AskConfig, Choice, Question, Rejected, ServiceLike
 from bt_companion.reasoning.base import CellAnswer, GroupAnswer
+from bt_companion.reasoning.evidence import EvidenceConfig, Settled, settle_group_answer
 from bt_companion.reasoning.parse import AnswerRejected, check_cell
 from bt_companion.reasoning.worker import Delivered
 from bt_companion.settings import check_settings, setting
 from bt_companion.space import InteractionSpace
+
+log = logging.getLogger(__name__)
 
 
 # -- who is the group --------------------------------------------------------------------------
@@ -29,6 +33,7 @@ class GroupQuestionConfig(AskConfig):
 
     near_m: float = setting(3.0, "a track appearing or vanishing this close to a member asks again", minimum=0.0)
     hold_s: float = setting(1.5, "hold the last group this long when no reasoner can name one", minimum=0.0)
+    check_evidence: bool = setting(True, "hold a reasoner's group answer against the tracks before it steers")
 
     def __post_init__(self) -> None:
         check_settings(self)
@@ -52,15 +57,27 @@ class GroupQuestion(Question[GroupTick, Group]):
     ``requery``. An answer is used while fresh and only with its members that are live
     tracks; if neither the reasoner nor the fallback can name a group, the last group (its
     live members) is held for ``hold_s``; after that the value is None: the group is lost.
+    Another reasoner's answer (not the geometric fallback's own) is first held against the
+    tracks (``reasoning/evidence.py``): a named stranger is left out, a dropped member who
+    still walks in step is kept, and each disagreement is counted and logged.
     """
 
     name = "group"
     config: GroupQuestionConfig
 
-    def __init__(self, config: GroupQuestionConfig) -> None:
+    def __init__(self, config: GroupQuestionConfig, evidence: EvidenceConfig | None = None) -> None:
         super().__init__(config)
+        self.evidence = evidence or EvidenceConfig()
+        self.disagreements = 0  # answers the tracks contradicted (see reasoning/evidence.py)
+        self.last_disagreement = ""
+        self._judge = False
         self._named_t: float | None = None
         self._last_ids: frozenset[int] = frozenset()
+
+    def step(self, service: ServiceLike, tick: GroupTick, requery: int, now: float) -> Choice[Group]:
+        # The fallback's own answers are the evidence; only another reasoner's are held against it.
+        self._judge = self.config.check_evidence and service.fallback_is_distinct
+        return super().step(service, tick, requery, now)
 
     def changed(self, tick: GroupTick) -> bool:
         """A track appeared or vanished within ``near_m`` of a member (or of the robot, at first)."""
@@ -82,10 +99,25 @@ class GroupQuestion(Question[GroupTick, Group]):
         return (tick.scene, in_force)
 
     def accept(self, fresh: Delivered[Any], tick: GroupTick) -> Group | Rejected:
-        members = fresh.answer.group.members & tick.live
+        members = frozenset(fresh.answer.group.members & tick.live)
         if not members:
             return Rejected("its members are gone")
-        return Group(members=frozenset(members), t=fresh.answer.t)
+        if self._judge:
+            settled = settle_group_answer(tick.scene, members, self.previous, self.evidence)
+            if settled.disagrees:
+                self._note_disagreement(fresh, settled)
+            if not settled.members:
+                return Rejected(f"the tracks contradict it: {settled.describe()}")
+            members = settled.members
+        return Group(members=members, t=fresh.answer.t)
+
+    def _note_disagreement(self, fresh: Delivered[Any], settled: Settled) -> None:
+        """Count each contradicted answer once (it is re-judged every tick while fresh) and log it."""
+        key = f"{fresh.submitted_t}:{settled.describe()}"
+        if key != self.last_disagreement:
+            self.disagreements += 1
+            self.last_disagreement = key
+            log.info("group answer about t=%.2f disagrees with the tracks: %s", fresh.answer.t, settled.describe())
 
     def fallback_key(self, tick: GroupTick) -> Any:
         return (tick.live, self._last_requery)
