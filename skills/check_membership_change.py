@@ -8,8 +8,10 @@ from typing import Any
 import py_trees
 from py_trees.ports import PortInformation
 
+from bt_companion.decisions import DecisionLog, NullDecisionLog, log_of
 from bt_companion.model import Group, MembershipChange
 from bt_companion.reasoning.membership import MembershipConfig, MembershipMonitor
+from bt_companion.tree.context import Context
 from bt_companion.tree.skill import Skill, config_from, params_from
 
 Status = py_trees.common.Status
@@ -43,6 +45,10 @@ class CheckMembershipChange(Skill):
     def __init__(self, name: str | None = None, **params: Any) -> None:
         super().__init__(name=name, **params)
         self._monitor = MembershipMonitor(config_from(MembershipConfig, self.params))
+        self._decisions: DecisionLog = NullDecisionLog()
+
+    def on_setup(self, context: Context) -> None:
+        self._decisions = log_of(context.services)
 
     def update(self) -> Status:
         group = self.read_input("group")
@@ -50,9 +56,11 @@ class CheckMembershipChange(Skill):
             self.feedback_message = "no group yet"
             return Status.FAILURE
         monitor = self._monitor
-        for change in monitor.update(frozenset(group.members), self.clock.now()):
+        now = self.clock.now()
+        for change in monitor.update(frozenset(group.members), now):
             self._set_output("change", change)
             log.info("membership change at %.2f s: %s %s", change.t, change.kind, sorted(change.ids))
+            self._decisions.record(now, "membership", change=change.kind, ids=change.ids, seen_t=change.t)
         self._set_output("events", tuple(monitor.events))
         self._set_output("requery", monitor.requery)
         if monitor.events:

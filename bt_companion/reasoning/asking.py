@@ -27,6 +27,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, ClassVar, Generic, Protocol, TypeVar
 
+from bt_companion.decisions import DecisionLog, NullDecisionLog
 from bt_companion.reasoning.worker import Delivered, QuestionChannel
 from bt_companion.settings import check_settings, setting
 
@@ -150,13 +151,19 @@ class Question(ABC, Generic[In, T]):
         self.schedule = AskSchedule(config.period_s)
         self.fallback_cache: TimedCache[Any, Any] = TimedCache(config.fallback_period_s)
         self.previous: T | None = None  # the last value in force
+        self.decisions: DecisionLog = NullDecisionLog()  # the run's log (set by the skill at setup)
+        self.profile = ""  # the reasoner profile asked, for the log
+        self.now = 0.0  # the clock at the current step
         self._last_requery = 0
+        self._fallback_on: bool | None = None
+        self._logged_error: str | None = None
 
     # -- the steps, written once ----------------------------------------------------------
     def step(self, service: ServiceLike, tick: In, requery: int, now: float) -> Choice[T]:
         """One tick of the question: poll, note triggers, choose, maybe ask, record the source."""
+        self.now = now
         channel = service.channels[self.name]
-        channel.poll()
+        self._collect(channel, channel.poll())
         if requery != self._last_requery or self.changed(tick):
             self.schedule.trigger()
         self._last_requery = requery
@@ -165,9 +172,14 @@ class Question(ABC, Generic[In, T]):
             channel.submit(*self.request(tick, choice.value if choice.value is not None else self.previous))
             self.schedule.asked(now)
             self.on_asked(tick)
-            if channel.poll() is not None:  # an inline reasoner without a latency model answers at once
+            self.decisions.record(now, "ask", question=self.name, profile=self.profile, scene_t=self.scene_t(tick))
+            if self._collect(channel, channel.poll()):  # an inline reasoner without a latency model answers at once
                 choice = self.choose(service, tick, now)
         service.note_source(self.name, choice.source, choice.fallback)
+        if choice.fallback != self._fallback_on and (choice.fallback or self._fallback_on is not None):
+            self.decisions.record(now, "fallback_on" if choice.fallback else "fallback_off", question=self.name,
+                                  source=choice.source)
+        self._fallback_on = choice.fallback
         self.on_tick_done(tick, choice)
         if choice.value is not None:
             self.previous = choice.value
@@ -195,6 +207,34 @@ class Question(ABC, Generic[In, T]):
         if not service.fallback_is_distinct:  # a plain geometric profile: its own answer, not a fallback
             return Choice(value, service.label, False)
         return Choice(value, f"geometric (fallback: {why})", True)
+
+    def _collect(self, channel: QuestionChannel[Any], delivered: Delivered[Any] | None) -> bool:
+        """Log what a poll brought (an answer, or why none came); True if an answer was delivered."""
+        if delivered is not None:
+            answer = delivered.answer
+            if getattr(answer, "ok", False):
+                self.decisions.record(self.now, "answer", question=self.name, backend=getattr(answer, "backend", ""),
+                                      latency_s=getattr(answer, "latency_s", None), scene_t=answer.t,
+                                      reasoning=getattr(answer, "reasoning", ""), **self.describe_answer(answer))
+            else:
+                self.decisions.record(self.now, "reject", question=self.name,
+                                      reason=getattr(answer, "error", None) or "no answer")
+            self._logged_error = channel.last_error  # said once, not again while it stands
+            return True
+        error = channel.last_error
+        if error and error != self._logged_error:
+            self.decisions.record(self.now, "reject", question=self.name, reason=error)
+        self._logged_error = error
+        return False
+
+    def describe_answer(self, answer: Any) -> dict[str, Any]:
+        """The answer's content for the log (default: nothing beyond the common fields)."""
+        return {}
+
+    def scene_t(self, tick: In) -> float | None:
+        """The time of the scene asked about, for the log."""
+        scene = getattr(tick, "scene", None)
+        return getattr(scene, "t", None)
 
     # -- what a question fills in ---------------------------------------------------------
     def changed(self, tick: In) -> bool:

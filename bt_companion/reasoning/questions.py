@@ -118,6 +118,12 @@ class GroupQuestion(Question[GroupTick, Group]):
             self.disagreements += 1
             self.last_disagreement = key
             log.info("group answer about t=%.2f disagrees with the tracks: %s", fresh.answer.t, settled.describe())
+            self.decisions.record(self.now, "reject", question=self.name, partial=True,
+                                  reason=f"the tracks disagree: {settled.describe()}",
+                                  answered=fresh.answer.group.members, used=settled.members)
+
+    def describe_answer(self, answer: Any) -> dict[str, Any]:
+        return {"members": answer.group.members if answer.group is not None else None}
 
     def fallback_key(self, tick: GroupTick) -> Any:
         return (tick.live, self._last_requery)
@@ -218,6 +224,10 @@ class CellQuestion(Question[CellTick, Cell]):
 
     def when_none(self, tick: CellTick, now: float, why: str) -> Choice[Cell]:
         return Choice(None, f"none: {why}", True)
+
+    def describe_answer(self, answer: Any) -> dict[str, Any]:
+        cell = answer.cell
+        return {"cell": None if cell is None else [cell.row, cell.col]}
 
 
 def live_slot(answered: Cell, asked: InteractionSpace, live: InteractionSpace) -> tuple[int, int] | None:

@@ -19,6 +19,7 @@ import numpy as np
 import py_trees
 from py_trees.ports import PortInformation
 
+from bt_companion.decisions import log_of
 from bt_companion.model import RobotState, Scene
 from bt_companion.reasoning.asking import AskConfig, Choice, Question
 from bt_companion.reasoning.service import ReasonerService
@@ -60,6 +61,8 @@ class ReasonerSkill(Skill):
 
     def on_setup(self, context: Context) -> None:
         self._service = ReasonerService.for_context(context, self.params.reasoner)
+        self.question.decisions = log_of(context.services)
+        self.question.profile = self.params.reasoner
 
     def update(self) -> Status:
         service = self._service
