@@ -5,6 +5,11 @@
 ``SimClock.sleep_until(t)`` is where simulated time passes: it steps the physics up to t, so
 the tree runtime's loop (tick, then sleep until the next tick time) drives the simulation
 in sim time, as fast as the computer allows.
+
+Behind the command gate (``bt_companion.control.gate``), as on the robot:
+``io = gate_io(SimIO(sim), config, SimClock(sim))`` goes into the Context and
+``runtime.post_tick.append(io.post_tick)`` applies the command timeout; the simulated base
+then gets only what the gate let through (its own clipping stays, as a real base's does).
 """
 
 from __future__ import annotations

@@ -7,6 +7,8 @@ follows *a person*, not the group, so it goes wherever the nearest person goes.
 
 from __future__ import annotations
 
+import logging
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
@@ -14,11 +16,13 @@ import py_trees
 from py_trees.ports import PortInformation
 
 from bt_companion.control.follow import FollowConfig, follow_command
+from bt_companion.control.gate import safety_config
 from bt_companion.model import RobotState, VelocityCommand
 from bt_companion.tree.context import Context
 from bt_companion.tree.skill import Skill, config_from, params_from
 
 Status = py_trees.common.Status
+log = logging.getLogger(__name__)
 
 
 class FollowNearest(Skill):
@@ -27,7 +31,8 @@ class FollowNearest(Skill):
     The law is ``control.follow.follow_command``: feed-forward of the person's velocity plus a
     proportional pull to the point beside them, clipped to ``max_speed_mps``; the robot turns
     to face the person's walking direction. FAILURE (and a zero command) when there is
-    nobody to follow.
+    nobody to follow. ``max_speed_mps`` may tighten the robot's limit (run config ``safety:
+    vx_max``), never raise it: at setup it becomes the smaller of the two.
     """
 
     INPUT_PORTS = {
@@ -41,12 +46,19 @@ class FollowNearest(Skill):
 
     def __init__(self, name: str | None = None, **params: Any) -> None:
         super().__init__(name=name, **params)
-        self._config: FollowConfig = config_from(FollowConfig, self.params)
+        self._tree_config: FollowConfig = config_from(FollowConfig, self.params)
+        self._config = self._tree_config
 
     def on_setup(self, context: Context) -> None:
         if context.io is None:
             raise RuntimeError(f"{self.name}: the run context has no robot io")
         self._io = context.io
+        floor = safety_config(context.config).vx_max
+        self._config = self._tree_config
+        if self._config.max_speed_mps > floor:
+            log.warning(f"{self.name}: max_speed_mps={self._config.max_speed_mps:g} is above the robot's limit "
+                        f"(run config safety.vx_max); using {floor:g}")
+            self._config = replace(self._config, max_speed_mps=floor)
 
     def update(self) -> Status:
         tracks = self.read_input("tracks") or ()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 import math
 import re
 from dataclasses import replace
@@ -12,7 +13,9 @@ import numpy as np
 import py_trees
 from py_trees.ports import PortInformation
 
+from bt_companion.config import control_device
 from bt_companion.control.costmap import CostmapConfig, LocalCostmap, inflation_radius_for
+from bt_companion.control.gate import GateConfig, safety_config
 from bt_companion.control.motion import MotionLimits
 from bt_companion.control.mppi import MPPICBF, ControlResult, MPPIConfig, resolve_device
 from bt_companion.errors import ConfigError
@@ -22,6 +25,7 @@ from bt_companion.tree.context import Context
 from bt_companion.tree.skill import Param, ParamError, Skill, config_from, params_from
 
 Status = py_trees.common.Status
+log = logging.getLogger(__name__)
 
 # MPPIConfig fields exposed under their own names
 _MPPI_FIELDS = ("samples", "horizon", "dt", "temperature", "w_x", "w_y", "w_yaw", "w_o", "tau", "w_cbf",
@@ -116,6 +120,7 @@ class TrackWithMPPICBF(Skill):
         self._costmap: LocalCostmap | None = None
         self._costmap_key: tuple | None = None
         self.last_result: ControlResult | None = None
+        self.safety_adjustments: tuple[str, ...] = ()  # what the robot's safety floor changed (on_setup)
 
     @classmethod
     def validate_params(cls, given: dict[str, Any]) -> dict[str, Any]:
@@ -152,19 +157,45 @@ class TrackWithMPPICBF(Skill):
         self._io = context.io
         config = self._config
         if not self.params.device:
-            name = str((context.config.get("control") or {}).get("device", "cpu"))
+            name = control_device(context.config)
             try:
                 resolve_device(name)
             except ValueError as exc:
                 raise ConfigError(f"{self.name}: run config control.device: {exc}") from None
             config = replace(config, device=name)
-        self._controller = MPPICBF(config, self._limits)
+        config, limits = self._with_safety_floor(config, self._limits, safety_config(context.config))
+        self._controller = MPPICBF(config, limits)
         if config.compile:
             seconds = self._controller.warm_up()  # compile now, not on the first tick
             self.logger.info(f"{self.name}: compiled the MPPI batch in {seconds:.1f} s")
         self._costmap = None
         self._costmap_key = None
         self.last_result = None
+
+    def _with_safety_floor(self, config: MPPIConfig, limits: MotionLimits,
+                           floor: GateConfig) -> tuple[MPPIConfig, MotionLimits]:
+        """The tree's radius and limits, never less safe than the robot's (run config ``safety:``).
+
+        A tree may tighten safety (a larger ``person_radius``, lower speeds), never loosen it:
+        radius = max(tree, floor), limits = min(tree, floor); logged once when the tree asked
+        for less. The command gate enforces the same limits on whatever is sent.
+        """
+        radius = max(config.person_radius, floor.person_radius_m)
+        tightened: dict[str, Any] = {
+            "vx_max": min(limits.vx_max, floor.vx_max), "vx_min": max(limits.vx_min, floor.vx_min),
+            "vy_max": min(limits.vy_max, floor.vy_max), "wz_max": min(limits.wz_max, floor.wz_max),
+            "ax_max": min(limits.ax_max, floor.ax_max), "ay_max": min(limits.ay_max, floor.ay_max),
+            "aw_max": min(limits.aw_max, floor.aw_max),
+        }
+        loosened = [f"{_PARAM_OF.get(('MotionLimits', k), k)}={getattr(limits, k):g} -> {v:g}"
+                    for k, v in tightened.items() if v != getattr(limits, k)]
+        if radius != config.person_radius:
+            loosened.insert(0, f"person_radius={config.person_radius:g} -> {radius:g}")
+        if loosened:
+            log.warning(f"{self.name}: the tree asked for less safety than the robot's floor "
+                                f"(run config safety:); using {', '.join(dict.fromkeys(loosened))}")
+        self.safety_adjustments = tuple(dict.fromkeys(loosened))
+        return replace(config, person_radius=radius), replace(limits, **tightened)
 
     @property
     def controller(self) -> MPPICBF:

@@ -100,3 +100,133 @@ def test_fallback_in_force_for_diagnostics():
     assert fallback_in_force({"fallback": {}, "sources": {"group": "vlm:openai"}}, "vlm:openai") == "none"
     stats = {"fallback": {"group": True}, "sources": {"group": "geometric (fallback: transport)"}}
     assert fallback_in_force(stats, "fixed") == "group: geometric (fallback: transport); cell: fixed cell"
+
+
+def _organised(points: np.ndarray, padding: int):
+    """An organised cloud (rows x cols x 3) whose rows are padded with ``padding`` junk bytes."""
+    rows, cols, _ = points.shape
+    PointField = sensor_msgs.PointField  # noqa: N806
+    msg = sensor_msgs.PointCloud2()
+    msg.height, msg.width = rows, cols
+    msg.fields = [PointField(name=n, offset=4 * i, datatype=PointField.FLOAT32, count=1) for i, n in enumerate("xyz")]
+    msg.is_bigendian = False
+    msg.point_step = 16  # x, y, z and 4 bytes of something else
+    msg.row_step = msg.point_step * cols + padding
+    data = bytearray()
+    for r in range(rows):
+        for c in range(cols):
+            data += points[r, c].astype("<f4").tobytes() + b"\xff\xff\xff\x7f"
+        data += b"\x01" * padding  # row padding: must never be read as points
+    msg.data = bytes(data)
+    return msg
+
+
+def test_organised_cloud_with_row_padding_is_read_row_by_row():
+    pts = np.arange(2 * 3 * 3, dtype=np.float32).reshape(2, 3, 3)
+    out = pointcloud2_to_xyz(_organised(pts, padding=12))
+    np.testing.assert_array_equal(out, pts.reshape(-1, 3))
+    np.testing.assert_array_equal(pointcloud2_to_xyz(_organised(pts, padding=0)), pts.reshape(-1, 3))
+    short = _organised(pts, padding=12)
+    short.data = short.data[:-(12 + 17)]  # the last row's padding may be absent, its points may not
+    with pytest.raises(MessageError, match=r"PointCloud2.data: .* bytes, need"):
+        pointcloud2_to_xyz(short)
+    bad = _organised(pts, padding=0)
+    bad.row_step = 20
+    with pytest.raises(MessageError, match=r"PointCloud2.row_step: 20 is less than width \* point_step = 48"):
+        pointcloud2_to_xyz(bad)
+    trimmed = _organised(pts, padding=12)
+    trimmed.data = trimmed.data[:-12]  # without the last row's padding: still whole
+    np.testing.assert_array_equal(pointcloud2_to_xyz(trimmed), pts.reshape(-1, 3))
+
+
+def _odom_with_quaternion(x: float, y: float, z: float, w: float):
+    msg = nav_msgs.Odometry()
+    q = msg.pose.pose.orientation
+    q.x, q.y, q.z, q.w = x, y, z, w
+    return msg
+
+
+def test_quaternion_is_normalised_before_yaw():
+    s = math.sin(math.pi / 4)
+    assert odometry_to_state(_odom_with_quaternion(0, 0, s, s)).yaw == pytest.approx(math.pi / 2)
+    assert odometry_to_state(_odom_with_quaternion(0, 0, 2 * s, 2 * s)).yaw == pytest.approx(math.pi / 2)
+    assert odometry_to_state(_odom_with_quaternion(0, 0, 0.0, 0.3)).yaw == pytest.approx(0.0)
+    with pytest.raises(MessageError, match="zero quaternion"):
+        odometry_to_state(_odom_with_quaternion(0, 0, 0, 0))
+    with pytest.raises(MessageError, match=r"orientation.z: nan is not finite"):
+        odometry_to_state(_odom_with_quaternion(0, 0, math.nan, 1.0))
+
+
+@pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, 1e9, -11.0])
+def test_twist_refuses_non_finite_or_absurd_values(bad):
+    for cmd in (VelocityCommand(bad, 0.0, 0.0), VelocityCommand(0.0, bad, 0.0), VelocityCommand(0.0, 0.0, bad)):
+        with pytest.raises(MessageError, match=r"VelocityCommand\.(vx|vy|wz): .*(not finite|absurd)"):
+            command_to_twist(cmd, geometry_msgs.Twist)
+
+
+def test_nan_and_1e9_never_reach_the_wire_through_the_node_io():
+    """RosRobotIO behind the gate, with a fake node: what is published is finite and within limits."""
+    from bt_companion.clock import ManualClock
+    from bt_companion.control.gate import gate_io
+    from bt_companion.io import SensorExtrinsic
+    from bt_companion.ros.companion_node import RosRobotIO
+
+    class _Pub:
+        def __init__(self) -> None:
+            self.sent: list = []
+
+        def publish(self, msg) -> None:
+            self.sent.append(msg)
+
+    class _Now:
+        def __init__(self, clock) -> None:
+            self.nanoseconds = int(clock.now() * 1e9)
+
+    class _Node:
+        def __init__(self, clock) -> None:
+            self.pub = _Pub()
+            self._clock = clock
+
+        def create_publisher(self, *args):
+            return self.pub
+
+        def create_subscription(self, *args):
+            return None
+
+        def get_clock(self):
+            clock = self._clock
+            return type("C", (), {"now": lambda _self: _Now(clock)})()
+
+        def get_logger(self):
+            return type("L", (), {"warning": lambda *a, **k: None, "error": lambda *a, **k: None})()
+
+    clock = ManualClock(10.0)
+    node = _Node(clock)
+    ros_io = RosRobotIO(node, SensorExtrinsic())
+    odom = nav_msgs.Odometry()
+    odom.header.stamp.sec = 10
+    odom.pose.pose.orientation.w = 1.0
+    ros_io._on_odom(odom)
+    cloud = _cloud(np.array([[5.0, 0.0, 0.5]], dtype=np.float32))
+    cloud.header.stamp.sec = 10
+    ros_io._on_points(cloud)
+    io = gate_io(ros_io, {}, clock)
+    io.read()
+    for value in (math.nan, 1e9, -1e9, math.inf):
+        io.command(VelocityCommand(value, value, value))
+        clock.advance(0.1)
+        io.on_tick()
+    twists = node.pub.sent
+    assert len(twists) == 4
+    for t in twists:
+        values = (t.linear.x, t.linear.y, t.angular.z)
+        assert all(math.isfinite(v) and abs(v) <= 1.6 for v in values)
+    # and odometry stamped 0.2 s in the future is stale: zero goes out
+    odom.header.stamp.sec, odom.header.stamp.nanosec = 10, 600_000_000
+    ros_io._on_odom(odom)
+    io.read()
+    io.command(VelocityCommand(0.5, 0.0, 0.0))
+    assert node.pub.sent[-1].linear.x == 0.0 and io.gate.events[-1].kind == "stale"
+    # a value the converter refuses is published as zero, never as it came
+    ros_io.command(VelocityCommand(math.nan, 0.0, 0.0))
+    assert node.pub.sent[-1].linear.x == 0.0

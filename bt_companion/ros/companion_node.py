@@ -2,7 +2,9 @@
 
 The node is the ROS implementation of RobotIO: it keeps the newest LiDAR cloud and
 odometry from its subscriptions, publishes body-frame Twist commands, and ticks the
-tree on ROS time (so it follows /clock under ``use_sim_time``). Diagnostics carry the
+tree on ROS time (so it follows /clock under ``use_sim_time``). Every command passes the
+command gate (``control.gate``: the run config's ``safety:`` limits, stale and future-stamped
+odometry or clouds, the distance check, the command timeout on a timer) before the wire. Diagnostics carry the
 tick timing and the fallback in force, so an operator sees when the VLM is not in use.
 
 Parameters (``--ros-args -p name:=value``):
@@ -79,7 +81,13 @@ class RosRobotIO:
                                extrinsic=self._extrinsic, mode="ros")
 
     def command(self, cmd: VelocityCommand) -> None:
-        self._pub.publish(self._convert.command_to_twist(cmd, self._twist_type))
+        """Publish ``cmd`` (the gate's output); a value the converter refuses goes out as zero."""
+        try:
+            twist = self._convert.command_to_twist(cmd, self._twist_type)
+        except self._convert.MessageError as exc:
+            self._node.get_logger().error(f"refused command, sent zero: {exc}", throttle_duration_sec=1.0)
+            twist = self._twist_type()
+        self._pub.publish(twist)
 
 
 class RosClock:
@@ -161,6 +169,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     from rclpy.signals import SignalHandlerOptions
 
     from bt_companion.config import load_run_config
+    from bt_companion.control.gate import gate_io
     from bt_companion.errors import UserError
     from bt_companion.tree import Context, Runtime, load_tree
 
@@ -181,9 +190,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         executor = SingleThreadedExecutor()
         executor.add_node(node)
         tree = load_tree(params["tree"])
-        io = RosRobotIO(node, extrinsic)
-        runtime = Runtime(tree=tree, context=Context(io=io, clock=RosClock(node, executor), config=config),
-                          rate_hz=params["rate_hz"])
+        clock = RosClock(node, executor)
+        # every command passes the gate (limits from the run config's safety:, never the tree);
+        # the timer applies its command timeout even while the tree is not commanding
+        io = gate_io(RosRobotIO(node, extrinsic), config, clock)
+        runtime = Runtime(tree=tree, context=Context(io=io, clock=clock, config=config), rate_hz=params["rate_hz"])
+        runtime.post_tick.append(io.post_tick)
+        node.create_timer(min(0.05, io.gate.config.command_timeout_s / 4), io.on_tick)
         diagnostics = node.create_publisher(DiagnosticArray, "/diagnostics", 1)
 
         def publish_diagnostics(rt: Runtime) -> None:
@@ -198,7 +211,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             status.values = [KeyValue(key="tick_ms_p50", value=f"{s.tick_ms_p50:.2f}"),
                              KeyValue(key="tick_ms_p95", value=f"{s.tick_ms_p95:.2f}"),
                              KeyValue(key="overruns", value=str(s.overruns)),
-                             KeyValue(key="fallback", value=str(fallback))]
+                             KeyValue(key="fallback", value=str(fallback)),
+                             KeyValue(key="gate_interventions", value=str(io.gate.intervention_count))]
             msg = DiagnosticArray(status=[status])
             msg.header.stamp = node.get_clock().now().to_msg()
             diagnostics.publish(msg)
@@ -208,7 +222,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         try:
             runtime.run(duration_s=args.duration_s)
         finally:
-            io.command(VelocityCommand.zero())
+            io.stop()
     except UserError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -30,7 +30,9 @@ def pointcloud2_to_xyz(msg: Any, max_points: int = 2_000_000) -> np.ndarray:
     """(N, 3) float32 x, y, z of a PointCloud2; non-finite points dropped.
 
     Only the ``x``, ``y``, ``z`` fields are read (FLOAT32 or FLOAT64, any offset, either
-    endianness), so clouds with intensity, ring or time fields work unchanged.
+    endianness), so clouds with intensity, ring or time fields work unchanged. Organised
+    clouds (``height`` > 1) are read row by row at ``row_step``, so padding at the end of a
+    row is skipped rather than read as points.
     """
     fields = {f.name: f for f in msg.fields}
     for name in ("x", "y", "z"):
@@ -38,7 +40,8 @@ def pointcloud2_to_xyz(msg: Any, max_points: int = 2_000_000) -> np.ndarray:
             raise MessageError(f"PointCloud2.fields: no '{name}' field (have {sorted(fields)})")
         if fields[name].datatype not in (_FLOAT32, _FLOAT64):
             raise MessageError(f"PointCloud2.fields['{name}'].datatype: {fields[name].datatype} is not FLOAT32/64")
-    n = int(msg.width) * int(msg.height)
+    width, height = int(msg.width), int(msg.height)
+    n = width * height
     step = int(msg.point_step)
     if n == 0:
         return np.zeros((0, 3), dtype=np.float32)
@@ -46,10 +49,17 @@ def pointcloud2_to_xyz(msg: Any, max_points: int = 2_000_000) -> np.ndarray:
         raise MessageError(f"PointCloud2: {n} points exceeds the limit of {max_points}")
     if step <= 0:
         raise MessageError(f"PointCloud2.point_step: {step} must be > 0")
+    row_step = int(msg.row_step)
+    if row_step < width * step:
+        raise MessageError(f"PointCloud2.row_step: {row_step} is less than width * point_step = {width * step}")
     data = memoryview(msg.data).cast("B") if not isinstance(msg.data, (bytes, bytearray)) else msg.data
-    if int(msg.row_step) * int(msg.height) < n * step or len(data) < n * step:
-        raise MessageError(f"PointCloud2.data: {len(data)} bytes, need {n * step} for {n} points of {step} bytes")
-    raw = np.frombuffer(data, dtype=np.uint8, count=n * step).reshape(n, step)
+    need = (height - 1) * row_step + width * step  # the last row need not carry its padding
+    if len(data) < need:
+        raise MessageError(f"PointCloud2.data: {len(data)} bytes, need {need} for {n} points of {step} bytes")
+    # rows may be padded (row_step > width * point_step): view each row's points, skip the padding
+    rows = np.lib.stride_tricks.as_strided(np.frombuffer(data, dtype=np.uint8, count=need),
+                                           shape=(height, width * step), strides=(row_step, 1), writeable=False)
+    raw = rows.reshape(n, step)
     endian = ">" if msg.is_bigendian else "<"
     out = np.empty((n, 3), dtype=np.float32)
     for i, name in enumerate(("x", "y", "z")):
@@ -73,15 +83,45 @@ def odometry_to_state(msg: Any) -> RobotState:
     for name, value in values.items():
         if not math.isfinite(value):
             raise MessageError(f"Odometry.{name}: {value} is not finite")
-    norm = math.sqrt(q.x * q.x + q.y * q.y + q.z * q.z + q.w * q.w)
-    if norm < 1e-6:
-        raise MessageError("Odometry.pose.pose.orientation: zero quaternion")
-    yaw = math.atan2(2.0 * (q.w * q.z + q.x * q.y), 1.0 - 2.0 * (q.y * q.y + q.z * q.z))
+    yaw = quaternion_yaw(q.x, q.y, q.z, q.w, "Odometry.pose.pose.orientation")
     return RobotState(t=stamp_to_seconds(msg.header.stamp), x=p.x, y=p.y, yaw=yaw,
                       vx=v.linear.x, vy=v.linear.y, wz=v.angular.z)
 
 
+def quaternion_yaw(x: float, y: float, z: float, w: float, where: str = "quaternion") -> float:
+    """Yaw (rad) of a quaternion, normalised first: drivers publish unnormalised ones.
+
+    The yaw formula is exact only for a unit quaternion (a 90 deg rotation scaled by 2 would
+    read about 127 deg); a zero-norm or non-finite quaternion has no rotation: MessageError.
+    """
+    norm = math.sqrt(x * x + y * y + z * z + w * w)
+    if not math.isfinite(norm):
+        raise MessageError(f"{where}: ({x}, {y}, {z}, {w}) is not finite")
+    if norm < 1e-6:
+        raise MessageError(f"{where}: zero quaternion ({x}, {y}, {z}, {w})")
+    x, y, z, w = x / norm, y / norm, z / norm, w / norm
+    return math.atan2(2.0 * (w * z + x * y), 1.0 - 2.0 * (y * y + z * z))
+
+
+#: No companion robot commands more than this (m/s or rad/s); above it a value is garbage.
+ABSURD_COMMAND = 10.0
+
+
 def command_to_twist(cmd: VelocityCommand, twist_type: Any) -> Any:
+    """A geometry_msgs/Twist of a body-frame command; MessageError for a non-finite or absurd value.
+
+    The command gate has already zeroed and clamped what the tree sent; this refusal is the
+    last line, so that no code path can put NaN or 1e9 on the wire.
+    """
+    for name, value in (("vx", cmd.vx), ("vy", cmd.vy), ("wz", cmd.wz)):
+        try:
+            value = float(value)
+        except (TypeError, ValueError):
+            raise MessageError(f"VelocityCommand.{name}: {value!r} is not a number") from None
+        if not math.isfinite(value):
+            raise MessageError(f"VelocityCommand.{name}: {value} is not finite")
+        if abs(value) > ABSURD_COMMAND:
+            raise MessageError(f"VelocityCommand.{name}: {value} exceeds {ABSURD_COMMAND:g} (absurd)")
     twist = twist_type()
     twist.linear.x = float(cmd.vx)
     twist.linear.y = float(cmd.vy)

@@ -1,0 +1,463 @@
+"""The command gate: the one path from a behaviour tree to the wheels.
+
+Why it exists. Any skill may call ``context.io.command``; before the gate the last call of a
+tick won, a tree file could ask for ``vx_max: 100`` or ``person_radius: 0.01``, and only the
+simulated base clipped speeds, so what the sim showed was not what the ROS wire got (NaN and
+1e9 went out as they came). The gate sits where Nav2 puts its velocity smoother and
+collision monitor: after the tree, before ``RobotIO.command``, with limits from the robot's
+run config (``safety:``), never from the tree. Every command passes these rules, in order:
+
+1. ``non_finite``: a NaN or infinite component makes the whole command zero.
+2. ``stale``: the data the tree decided on is too old (odometry or LiDAR older than
+   ``max_data_age_s``), stamped in the future beyond ``future_tolerance_s`` (a frozen or
+   mis-clocked source), or missing (no frame, or a LiDAR frame without a scan): zero.
+3. ``speed``: each axis clamped to ``vx_min..vx_max``, ``+-vy_max``, ``+-wz_max``.
+4. ``accel``: speeding up is limited to ``a_max * dt`` per axis from the previous command
+   (open loop, as Nav2's velocity smoother); slowing down is never limited, so a brake is a
+   brake.
+5. ``proximity``: an independent last-stage distance check on the newest raw data -- LiDAR
+   points (moved to odom with the scan's pose and the mount extrinsic, ground and overhead
+   cut), obstacle points and tracks carried by the frame. A point inside its stop radius
+   (``point_radius_m``; ``person_radius_m`` for a track's centre) plus the braking distance
+   at the current closing speed makes the planar motion toward it removed: the robot may
+   only slide past or move away, and stops when no such motion is left.
+6. ``two_commanders``: several commands in one instant (one tick; without tick marks, one
+   clock time) may only get more conservative: each axis keeps the smaller magnitude of the
+   same sign (zero when the signs differ), so "last wins" can never loosen safety.
+7. ``timeout``: no command for ``command_timeout_s`` makes the gate send zero itself
+   (``on_tick``, which the front ends call after every tick and on their timers).
+
+Every intervention is an event (time, kind, command before and after the rule, why) kept in
+``events`` (the newest ``history``), counted per kind in ``interventions`` and in all in
+``intervention_count``; ``GateEvent.as_log()`` is the decision log's ``kind: gate`` line.
+
+Core: imports neither py_trees nor ROS.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from bt_companion.clock import Clock
+from bt_companion.errors import ConfigError, did_you_mean
+from bt_companion.io import RobotIO, SensorFrame, sensor_pose_in_odom
+from bt_companion.model import VelocityCommand
+from bt_companion.settings import check_settings, declared_settings, setting
+
+#: The run-config section whose keys are the GateConfig fields.
+SECTION = "safety"
+
+#: Intervention kinds, in the order the rules run (``timeout`` comes from ``on_tick``).
+KINDS = ("non_finite", "stale", "speed", "accel", "proximity", "two_commanders", "timeout")
+
+_EPS = 1e-9
+
+
+@dataclass(frozen=True)
+class GateConfig:
+    """The robot's safety limits (run config ``safety:``); defaults suit an AgileX Scout Mini-like base.
+
+    The speed and acceleration defaults are ``control.motion.MotionLimits``'s; distances are
+    robot centre to person centre or to a point, as the metrics measure them.
+    """
+
+    vx_max: float = setting(1.6, "forward speed limit (m/s)", above=0.0)
+    vx_min: float = setting(-0.6, "reverse speed limit (m/s, <= 0)", maximum=0.0)
+    vy_max: float = setting(1.0, "lateral speed limit (m/s)", above=0.0)
+    wz_max: float = setting(1.5, "yaw rate limit (rad/s)", above=0.0)
+    ax_max: float = setting(2.0, "forward acceleration limit (m/s^2)", above=0.0)
+    ay_max: float = setting(2.0, "lateral acceleration limit (m/s^2)", above=0.0)
+    aw_max: float = setting(3.0, "yaw acceleration limit (rad/s^2)", above=0.0)
+    accel_step_max_s: float = setting(0.2, "longest gap between commands the acceleration limit credits (s)",
+                                      above=0.0)
+    command_timeout_s: float = setting(0.5, "no command for this long: send zero (s)", above=0.0)
+    # robot and person touch at about 0.53 m centre to centre side-on (sim base half-width 0.3 m,
+    # shoulders 0.23 m): the stop radius keeps a margin beyond contact
+    person_radius_m: float = setting(0.7, "stop radius around a tracked person's centre (m); also the floor "
+                                          "of a tree's person_radius", minimum=0.0)
+    point_radius_m: float = setting(0.45, "stop radius around a LiDAR or obstacle point (m)", minimum=0.0)
+    brake_decel_mps2: float = setting(1.5, "deceleration the base surely manages, for the braking distance "
+                                           "added to the stop radius (m/s^2)", above=0.0)
+    reaction_s: float = setting(0.1, "command-to-wheels latency plus one tick, for the braking distance (s)",
+                                minimum=0.0)
+    memory_s: float = setting(0.3, "what a frame showed stays in the distance check this long (s): the "
+                                   "nearest of a few noisy readings is the safe one", minimum=0.0)
+    point_min_z_m: float = setting(0.1, "LiDAR points lower than this (height above ground) are ground (m)")
+    point_max_z_m: float = setting(2.0, "LiDAR points higher than this are overhead, not in the way (m)")
+    max_data_age_s: float = setting(0.5, "odometry or a scan older than this is stale: zero (s)", above=0.0)
+    future_tolerance_s: float = setting(0.05, "a stamp further in the future than this is stale: zero (s)",
+                                        minimum=0.0)
+
+    def __post_init__(self) -> None:
+        check_settings(self)
+        if self.point_max_z_m <= self.point_min_z_m:
+            raise ValueError(f"GateConfig.point_max_z_m ({self.point_max_z_m:g}) must be > point_min_z_m "
+                             f"({self.point_min_z_m:g})")
+
+
+def gate_config_from(section: Any, where: str = "run config safety",
+                     line: Callable[[str | None], int] | None = None) -> GateConfig:
+    """The ``safety:`` section as a GateConfig; ConfigError in one line naming ``where`` and the key.
+
+    ``line(key)`` (when given; ``key`` None: the section) is the line in the file, so ``where``
+    may be the path and the message reads ``path:LINE: safety.key: ...``.
+    """
+    from bt_companion.reasoning.backends import check_value  # the shared one-value checker
+
+    def at(key: str | None) -> str:
+        if line is None:
+            return where if key is None else f"{where}.{key}"
+        return f"{where}:{line(key)}: {SECTION}" + ("" if key is None else f".{key}")
+
+    if section is None:
+        return GateConfig()
+    if not isinstance(section, Mapping):
+        raise ConfigError(f"{at(None)}: must be a mapping of {', '.join(declared_settings(GateConfig))}, "
+                          f"got {type(section).__name__} {section!r}")
+    declared = declared_settings(GateConfig)
+    values: dict[str, Any] = {}
+    for key, value in section.items():
+        if key not in declared:
+            raise ConfigError(f"{at(str(key))}: unknown key{did_you_mean(str(key), declared)}; "
+                              f"keys: {', '.join(declared)}")
+        try:
+            values[str(key)] = check_value(declared[str(key)], value, "")
+        except ConfigError as exc:
+            raise ConfigError(f"{at(str(key))}: {str(exc).removeprefix(': ').removeprefix(str(key) + ' ')}") \
+                from None
+    try:
+        return GateConfig(**values)
+    except ValueError as exc:
+        raise ConfigError(f"{at(None)}: {str(exc).replace('GateConfig.', '')}") from None
+
+
+def safety_config(config: Mapping[str, Any] | None) -> GateConfig:
+    """The GateConfig of a run config (a dict from ``config.load_run_config`` or built in code)."""
+    return gate_config_from((config or {}).get(SECTION))
+
+
+@dataclass(frozen=True)
+class GateEvent:
+    """One intervention: at ``t`` rule ``kind`` turned ``before`` into ``after``, because ``detail``."""
+
+    t: float
+    kind: str
+    before: VelocityCommand
+    after: VelocityCommand
+    detail: str = ""
+
+    def as_log(self) -> dict[str, Any]:
+        """The decision log line (``kind: gate``; the rule is ``rule``)."""
+        return {"t": round(self.t, 6), "kind": "gate", "rule": self.kind,
+                "before": [self.before.vx, self.before.vy, self.before.wz],
+                "after": [self.after.vx, self.after.vy, self.after.wz], "detail": self.detail}
+
+
+def _finite(cmd: VelocityCommand) -> bool:
+    return all(math.isfinite(v) for v in (cmd.vx, cmd.vy, cmd.wz))
+
+
+def _same(a: VelocityCommand, b: VelocityCommand, eps: float = 1e-9) -> bool:
+    return abs(a.vx - b.vx) <= eps and abs(a.vy - b.vy) <= eps and abs(a.wz - b.wz) <= eps
+
+
+def _limit_speed_up(new: float, prev: float, step: float) -> float:
+    """``new``, but no further from zero than ``step`` beyond ``prev`` (slowing down is free)."""
+    if new * prev < 0.0:  # a reversal: braking to zero is free, speeding up the other way is not
+        return max(-step, min(step, new))
+    if abs(new) > abs(prev):
+        return prev + max(-step, min(step, new - prev))
+    return new
+
+
+def _more_conservative(a: float, b: float) -> float:
+    """Per axis: the smaller magnitude when both point the same way, else zero."""
+    if a * b <= 0.0:
+        return 0.0
+    return a if abs(a) < abs(b) else b
+
+
+@dataclass(frozen=True)
+class _Scene:
+    """The frame the gate last saw and when it was read."""
+
+    frame: SensorFrame
+    read_at: float
+
+
+class CommandGate:
+    """The rules of the module docstring over a stream of frames (``observe``) and commands (``filter``)."""
+
+    def __init__(self, config: GateConfig | None = None, history: int = 256) -> None:
+        self.config = config or GateConfig()
+        self.interventions: dict[str, int] = dict.fromkeys(KINDS, 0)
+        self.events: deque[GateEvent] = deque(maxlen=history)
+        self.intervention_count = 0
+        self.commands = 0  # commands filtered
+        self.last_sent = VelocityCommand.zero()
+        self.last_sent_t: float | None = None
+        self._scene: _Scene | None = None
+        self._scan_key: tuple[int, float | None] | None = None
+        # (read time, odom points (K, 2), stop radius of each) of the frames within memory_s
+        self._memory: deque[tuple[float, np.ndarray, np.ndarray]] = deque(maxlen=64)
+        # the command in force before the current instant (the acceleration limit's reference)
+        self._base = VelocityCommand.zero()
+        self._base_t: float | None = None
+        self._ticks = 0  # on_tick calls: an instant is the time between two of them
+        self._instant: tuple[int, float] | None = None
+
+    # -- input -------------------------------------------------------------------------
+    def observe(self, frame: SensorFrame, now: float | None = None) -> None:
+        """Take a frame the tree read: its odometry, scan (moved to odom once per scan) and tracks.
+
+        What a frame shows stays in the distance check for ``memory_s``: the nearest of a few
+        noisy readings is the safe one, and a person who flickers out of one sample is still there.
+        """
+        cfg = self.config
+        t = frame.t if now is None else now
+        self._scene = _Scene(frame=frame, read_at=t)
+        if frame.points is not None:
+            key = (id(frame.points), frame.points_t)
+            if key != self._scan_key:
+                self._scan_key = key
+                pts = self._scan_to_odom(frame)
+                self._memory.append((t, pts, np.full(len(pts), cfg.point_radius_m)))
+        blocks: list[np.ndarray] = []
+        radii: list[np.ndarray] = []
+        if frame.obstacles is not None:
+            obs = np.asarray(frame.obstacles, dtype=float)
+            if obs.ndim == 2 and obs.shape[1] >= 2 and len(obs):
+                obs = obs[:, :2][np.isfinite(obs[:, :2]).all(axis=1)]
+                blocks.append(obs)
+                radii.append(np.full(len(obs), cfg.point_radius_m))
+        if frame.tracks:
+            xy = np.array([[tr.x, tr.y] for tr in frame.tracks], dtype=float).reshape(-1, 2)
+            xy = xy[np.isfinite(xy).all(axis=1)]
+            blocks.append(xy)
+            radii.append(np.full(len(xy), cfg.person_radius_m))
+        if blocks:
+            self._memory.append((t, np.vstack(blocks), np.concatenate(radii)))
+        while self._memory and self._memory[0][0] < t - cfg.memory_s - _EPS:
+            self._memory.popleft()
+
+    def _points(self, now: float) -> tuple[np.ndarray, np.ndarray]:
+        """Every point (odom, (K, 2)) and its stop radius seen within ``memory_s`` of ``now``."""
+        recent = [(p, r) for t, p, r in self._memory if t >= now - self.config.memory_s - _EPS and len(p)]
+        if not recent:
+            return np.zeros((0, 2)), np.zeros(0)
+        return np.vstack([p for p, _ in recent]), np.concatenate([r for _, r in recent])
+
+    def _scan_to_odom(self, frame: SensorFrame) -> np.ndarray:
+        pts = np.asarray(frame.points, dtype=float)
+        if pts.ndim != 2 or pts.shape[1] < 3 or not len(pts):
+            return np.zeros((0, 2))
+        z = pts[:, 2] + frame.extrinsic.z
+        keep = np.isfinite(pts[:, :3]).all(axis=1) & (z >= self.config.point_min_z_m) & (z <= self.config.point_max_z_m)
+        pts = pts[keep]
+        sensor = sensor_pose_in_odom(frame.robot, frame.extrinsic)
+        c, s = math.cos(sensor.yaw), math.sin(sensor.yaw)
+        return np.column_stack([c * pts[:, 0] - s * pts[:, 1] + sensor.x, s * pts[:, 0] + c * pts[:, 1] + sensor.y])
+
+    def frame_age(self, now: float) -> float:
+        """Seconds since the gate last got a frame (inf: never)."""
+        return math.inf if self._scene is None else now - self._scene.read_at
+
+    # -- the rules ---------------------------------------------------------------------
+    def filter(self, cmd: VelocityCommand, now: float) -> VelocityCommand:
+        """The command to send for ``cmd`` at ``now``; every change is an event."""
+        self.commands += 1
+        instant = (self._ticks, now if self._ticks == 0 else 0.0)
+        same_instant = instant == self._instant and self.last_sent_t is not None
+        if not same_instant:
+            self._instant = instant
+            self._base, self._base_t = self._in_force(now), self.last_sent_t
+        out = cmd
+        if not _finite(out):
+            out = self._event(now, "non_finite", out, VelocityCommand.zero(), "a component is NaN or infinite")
+        stale = self._staleness(now)
+        if stale:
+            out = self._event(now, "stale", out, VelocityCommand.zero(), stale)
+        out = self._speed(now, out)
+        out = self._accel(now, out)
+        out = self._proximity(now, out)
+        if same_instant:
+            first = self.last_sent
+            merged = VelocityCommand(_more_conservative(first.vx, out.vx), _more_conservative(first.vy, out.vy),
+                                     _more_conservative(first.wz, out.wz))
+            if not _same(merged, out):
+                out = self._event(now, "two_commanders", out, merged,
+                                  f"an earlier command this instant was ({first.vx:.2f}, {first.vy:.2f}, "
+                                  f"{first.wz:.2f}); a later one may only be more conservative")
+                out = self._proximity(now, out)
+        self.last_sent, self.last_sent_t = out, now
+        return out
+
+    def on_tick(self, now: float) -> VelocityCommand | None:
+        """End of an instant; the zero to send when the last command timed out (else None)."""
+        self._ticks += 1
+        if self.last_sent_t is None or self.last_sent.is_zero():
+            return None
+        age = now - self.last_sent_t
+        if age < self.config.command_timeout_s:
+            return None
+        zero = self._event(now, "timeout", self.last_sent, VelocityCommand.zero(),
+                           f"no command for {age:.2f} s (limit {self.config.command_timeout_s:g} s)")
+        self.last_sent, self.last_sent_t = zero, now
+        return zero
+
+    def _in_force(self, now: float) -> VelocityCommand:
+        """What the base is doing now, as far as the gate knows: the last command unless it timed out."""
+        if self.last_sent_t is None or now - self.last_sent_t >= self.config.command_timeout_s:
+            return VelocityCommand.zero()
+        return self.last_sent
+
+    def _staleness(self, now: float) -> str:
+        """Why the data is stale (empty: fresh)."""
+        cfg = self.config
+        if self._scene is None:
+            return "no sensor frame read yet"
+        frame = self._scene.frame
+        stamps = [("odometry", frame.robot.t)]
+        if frame.mode in ("lidar", "ros") and frame.points is None:
+            return "no LiDAR scan"
+        if frame.points is not None:
+            stamps.append(("scan", frame.points_t if frame.points_t is not None else -math.inf))
+        for what, t in stamps:
+            if not math.isfinite(t) or now - t > cfg.max_data_age_s:
+                return f"{what} is {now - t:.2f} s old (limit {cfg.max_data_age_s:g} s)"
+            if t - now > cfg.future_tolerance_s:
+                return f"{what} is stamped {t - now:.2f} s in the future (tolerance {cfg.future_tolerance_s:g} s)"
+        robot = frame.robot
+        if not all(math.isfinite(v) for v in (robot.x, robot.y, robot.yaw, robot.vx, robot.vy, robot.wz)):
+            return "odometry is not finite"
+        return ""
+
+    def _speed(self, now: float, cmd: VelocityCommand) -> VelocityCommand:
+        cfg = self.config
+        out = VelocityCommand(min(cfg.vx_max, max(cfg.vx_min, cmd.vx)), min(cfg.vy_max, max(-cfg.vy_max, cmd.vy)),
+                              min(cfg.wz_max, max(-cfg.wz_max, cmd.wz)))
+        if _same(out, cmd):
+            return cmd
+        return self._event(now, "speed", cmd, out, f"limits vx {cfg.vx_min:g}..{cfg.vx_max:g}, vy +-{cfg.vy_max:g}, "
+                                                   f"wz +-{cfg.wz_max:g}")
+
+    def _accel(self, now: float, cmd: VelocityCommand) -> VelocityCommand:
+        cfg = self.config
+        dt = cfg.accel_step_max_s if self._base_t is None else min(max(now - self._base_t, 0.0), cfg.accel_step_max_s)
+        prev = self._base
+        out = VelocityCommand(_limit_speed_up(cmd.vx, prev.vx, cfg.ax_max * dt),
+                              _limit_speed_up(cmd.vy, prev.vy, cfg.ay_max * dt),
+                              _limit_speed_up(cmd.wz, prev.wz, cfg.aw_max * dt))
+        if _same(out, cmd, 1e-6):
+            return cmd
+        return self._event(now, "accel", cmd, out, f"speeding up from ({prev.vx:.2f}, {prev.vy:.2f}, {prev.wz:.2f}) "
+                                                   f"over {dt:.3f} s")
+
+    def _proximity(self, now: float, cmd: VelocityCommand) -> VelocityCommand:
+        """Remove the planar motion toward anything inside its stop radius plus the braking distance."""
+        scene = self._scene
+        v = np.array([cmd.vx, cmd.vy])
+        if scene is None or not v.any():
+            return cmd
+        points, all_radii = self._points(now)
+        if not len(points):
+            return cmd
+        cfg = self.config
+        robot = scene.frame.robot
+        c, s = math.cos(robot.yaw), math.sin(robot.yaw)
+        d = points - np.array([robot.x, robot.y])
+        rel = np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]])  # body frame
+        dist = np.hypot(rel[:, 0], rel[:, 1])
+        fastest = max(float(np.hypot(*v)), math.hypot(robot.vx, robot.vy))  # the most any closing speed can be
+        near = dist < all_radii + fastest * cfg.reaction_s + fastest ** 2 / (2 * cfg.brake_decel_mps2)
+        if not near.any():
+            return cmd
+        rel, dist, radii = rel[near], dist[near], all_radii[near]
+        u = rel / np.maximum(dist, 1e-9)[:, None]
+        closing = np.maximum(0.0, np.maximum(u @ v, u @ np.array([robot.vx, robot.vy])))
+        zone = radii + closing * cfg.reaction_s + closing ** 2 / (2 * cfg.brake_decel_mps2)
+        inside = dist < zone
+        if not inside.any():
+            return cmd
+        u, dist = u[inside], dist[inside]
+        if not (u @ v > _EPS).any():
+            return cmd
+        for _ in range(16):  # project onto {v . u_i <= 0}: the most violated half-plane first
+            dots = u @ v
+            worst = int(np.argmax(dots))
+            if dots[worst] <= _EPS:
+                break
+            v = v - dots[worst] * u[worst]
+        if (u @ v > 1e-6).any():
+            v = np.zeros(2)
+        nearest = float(dist.min())
+        out = VelocityCommand(float(v[0]), float(v[1]), cmd.wz)
+        if _same(out, cmd):
+            return cmd
+        return self._event(now, "proximity", cmd, out,
+                           f"{int(inside.sum())} point(s) inside the stop zone, nearest {nearest:.2f} m: "
+                           f"motion toward them removed")
+
+    def _event(self, now: float, kind: str, before: VelocityCommand, after: VelocityCommand,
+               detail: str) -> VelocityCommand:
+        self.events.append(GateEvent(t=now, kind=kind, before=before, after=after, detail=detail))
+        self.interventions[kind] += 1
+        self.intervention_count += 1
+        return after
+
+
+class GatedIO:
+    """A RobotIO that passes frames through the gate's eyes and commands through its rules.
+
+    ``read()`` is the backend's, and the gate observes the frame; ``command()`` sends the
+    gated command; ``on_tick()`` (or ``post_tick``, a ``Runtime.post_tick`` hook) applies the
+    command timeout. When the tree has read no frame for ``max_data_age_s`` (a tree without
+    ReadSensors), ``command()`` reads one itself so the distance check never runs blind.
+    """
+
+    def __init__(self, backend: RobotIO, gate: CommandGate, clock: Clock) -> None:
+        self.backend = backend
+        self.gate = gate
+        self.clock = clock
+
+    def read(self) -> SensorFrame:
+        frame = self.backend.read()
+        self.gate.observe(frame, self.clock.now())
+        return frame
+
+    def command(self, cmd: VelocityCommand) -> None:
+        now = self.clock.now()
+        if self.gate.frame_age(now) > self.gate.config.max_data_age_s:
+            self.read()
+        self.backend.command(self.gate.filter(cmd, now))
+
+    def on_tick(self, now: float | None = None) -> None:
+        """After every tick (and on a front end's timer): send zero when the command timed out."""
+        zero = self.gate.on_tick(self.clock.now() if now is None else now)
+        if zero is not None:
+            self.backend.command(zero)
+
+    def post_tick(self, runtime: object) -> None:
+        """``Runtime.post_tick`` hook: ``runtime.post_tick.append(gated.post_tick)``."""
+        self.on_tick()
+
+    def stop(self) -> None:
+        """Send zero straight to the backend (shutdown); zero is always allowed."""
+        zero = VelocityCommand.zero()
+        self.gate.last_sent, self.gate.last_sent_t = zero, self.clock.now()
+        self.backend.command(zero)
+
+
+def gate_io(io: RobotIO, config: Mapping[str, Any] | None, clock: Clock, history: int = 256) -> GatedIO:
+    """``io`` behind a command gate with the run config's ``safety:`` limits; what every front end calls."""
+    return GatedIO(io, CommandGate(safety_config(config), history=history), clock)
+
+
+__all__ = ["KINDS", "SECTION", "CommandGate", "GateConfig", "GateEvent", "GatedIO", "gate_config_from", "gate_io",
+           "safety_config"]
