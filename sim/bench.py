@@ -10,7 +10,8 @@ from __future__ import annotations
 
 import csv
 import math
-from collections.abc import Iterable, Sequence
+import multiprocessing
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -22,7 +23,9 @@ import numpy as np
 CSV_FIELDS = ("method", "scenario", "seed", "perception", "success", "collision", "comfortable_distance_m",
               "min_member_distance_m", "intimate_intrusion_s", "lag_max_s", "group_id_accuracy",
               "membership_change_delay_s", "reasoner_calls", "reasoner_latency_s", "fallback_s",
-              "tick_ms_p50", "tick_ms_p95", "real_time_factor")
+              "tick_ms_p50", "tick_ms_p95", "real_time_factor", "min_person_distance_m", "stranger_intrusion_s",
+              "collisions_moving", "collisions_at_rest", "gate_interventions", "failure_labels", "stale_stop_s",
+              "command_limit_violations", "faults_file")
 
 
 @dataclass(frozen=True)
@@ -78,7 +81,56 @@ def write_csv(path: Path, results: Iterable[dict[str, Any]]) -> None:
         writer = csv.DictWriter(f, fieldnames=CSV_FIELDS, extrasaction="ignore")
         writer.writeheader()
         for r in results:
-            writer.writerow({k: r.get(k) for k in CSV_FIELDS})
+            writer.writerow({k: _cell(r.get(k)) for k in CSV_FIELDS})
+
+
+def _cell(value: Any) -> Any:
+    """A CSV cell: a list (``failure_labels``) as ``a;b``."""
+    return ";".join(map(str, value)) if isinstance(value, (list, tuple)) else value
+
+
+def _run_job(job: tuple[int, dict[str, Any], bool]) -> tuple[int, dict[str, Any]]:
+    from bt_companion.errors import UserError
+    from bt_companion.sim.runner import run_episode
+
+    index, kwargs, catch = job
+    if not catch:
+        return index, run_episode(**kwargs)
+    try:
+        return index, run_episode(**kwargs)
+    except UserError:
+        raise
+    except Exception as exc:  # an episode that crashed is a result (a failure), not the end of the sweep
+        scenario = kwargs.get("scenario")
+        return index, {"success": False, "collision": False, "seed": kwargs.get("seed"),
+                       "scenario": getattr(scenario, "name", scenario), "error": f"{type(exc).__name__}: {exc}"}
+
+
+def run_parallel(jobs: Sequence[dict[str, Any]], workers: int,
+                 on_result: Callable[[int, dict[str, Any]], None] | None = None,
+                 catch: bool = False) -> list[dict[str, Any]]:
+    """``run_episode(**job)`` for each job, each in a process of its own, ``workers`` at a time.
+
+    A process an episode, because py_trees' blackboard is process-global and because a
+    reasoner thread that hangs must not outlive its episode in a process that runs more.
+    Processes fork from a forkserver that has imported the runner (and so torch and
+    pybullet) but run nothing, so an episode starts in well under a second and inherits no
+    thread pool. ``on_result(index, result)`` is called as each finishes; the results come
+    back in job order. An error in an episode (a UserError, say) is raised here; with ``catch``
+    an episode that raised anything but a UserError is a result with ``success`` false and
+    ``error`` (the exception in one line).
+    """
+    if not jobs:
+        return []
+    ctx = multiprocessing.get_context("forkserver")
+    ctx.set_forkserver_preload(["bt_companion.sim.runner"])
+    out: list[dict[str, Any] | None] = [None] * len(jobs)
+    with ctx.Pool(processes=max(1, min(workers, len(jobs))), maxtasksperchild=1) as pool:
+        for index, result in pool.imap_unordered(_run_job, [(i, job, catch) for i, job in enumerate(jobs)]):
+            out[index] = result
+            if on_result is not None:
+                on_result(index, result)
+    return [r for r in out if r is not None]
 
 
 _COLOURS = [(180, 119, 31), (14, 127, 255), (44, 160, 44), (40, 39, 214), (189, 103, 148), (75, 86, 140)]

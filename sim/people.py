@@ -87,6 +87,10 @@ class People:
         self.vanishes = np.array([math.inf if s.vanishes_s is None else s.vanishes_s for s in specs])
         self.walk_from = self.appears + np.array([s.start_delay_s for s in specs])
         self.present = np.zeros(n, dtype=bool)
+        # Switches for faults (sim/faults.py): who avoids the robot at all, and a walking speed that
+        # overrides the path's (NaN: none). People who ignore the robot walk into it.
+        self.attentive = np.ones(n, dtype=bool)
+        self.sprint_mps = np.full(n, np.nan)
         # Walking-group labels for coherence (changed by events); -1 = walks alone.
         self._labels: dict[str, int] = {}
         self.group_label = np.array([self._label(s.group) for s in specs], dtype=int)
@@ -292,12 +296,20 @@ class People:
                 return
         e_all, v0_all = self._desired(t)
         e, v0 = e_all[idx], v0_all[idx]
+        sprint = self.sprint_mps[idx]
+        sprinting = np.isfinite(sprint)
+        if sprinting.any():
+            v0 = np.where(sprinting & (v0 > 0), sprint, v0)
         coh, factor = self._coherence(idx, e, v0)
         vel = self.vel[idx]
         acc = (e * (v0 * factor)[:, None] - vel) * (1.0 / self.p.tau_s)
         pos = self.pos[idx]
         heading = self._heading(idx, e)
-        external = self._static_force(pos) + self._robot_force(pos, robot_xy, heading) + coh
+        robot_force = self._robot_force(pos, robot_xy, heading)
+        attentive = self.attentive[idx]
+        if not attentive.all():
+            robot_force[~attentive] = 0.0  # inattentive: neither repelled by nor steering around the robot
+        external = self._static_force(pos) + robot_force + coh
         if len(pos) > 1:
             external += self._people_force(pos, heading, self.group_label[idx])
         standing = v0 <= 0.0
@@ -305,6 +317,8 @@ class People:
             external[standing] *= self.p.standing_factor
         vel = vel + (acc + external) * dt
         vmax = np.maximum(self.p.max_speed_factor * self._wp_speed[idx], 0.3)  # Helbing: 1.3 x desired speed
+        if sprinting.any():
+            vmax = np.where(sprinting, np.maximum(vmax, sprint), vmax)
         speed = np.sqrt(vel[:, 0] ** 2 + vel[:, 1] ** 2)
         over = speed > vmax
         if over.any():

@@ -4,7 +4,9 @@ The base is kinematic: the commanded body velocity (vx, vy, wz) is clipped to th
 limits, the actual velocity moves toward it no faster than the acceleration limits allow (a
 real base's motor controllers do the same), and the pose is integrated exactly for constant
 body velocity over the step. A command older than ``command_timeout_s`` is treated as zero,
-like a base driver's watchdog, so a tree that stops ticking stops the robot.
+like a base driver's watchdog, so a tree that stops ticking stops the robot. A command beyond
+the speed or yaw-rate limits (or not finite) is counted in ``limit_violations``: the base clips
+it, but a controller that asks for more than the base can do is planning with the wrong limits.
 
 Odometry integrates the measured body velocity; with ``odom_noise`` > 0 each measured
 component gets Gaussian noise proportional to its magnitude (wheel slip), so the odom frame
@@ -61,11 +63,16 @@ class Robot:
         self.ox, self.oy, self.oyaw = start
         self.mvx = self.mvy = self.mwz = 0.0
         self.commands = 0
+        self.limit_violations = 0  # commands beyond the base's speed or yaw-rate limits, or not finite
 
     def command(self, cmd: VelocityCommand, t: float) -> None:
         """Take a new command at time t; it is clipped to the limits when applied."""
+        lim = self.limits
         if not all(math.isfinite(v) for v in (cmd.vx, cmd.vy, cmd.wz)):
             cmd = VelocityCommand.zero()
+            self.limit_violations += 1
+        elif math.hypot(cmd.vx, cmd.vy) > lim.max_speed_mps + 1e-6 or abs(cmd.wz) > lim.max_yaw_rate_rps + 1e-6:
+            self.limit_violations += 1
         self.cmd = cmd
         self.cmd_t = t
         self.commands += 1
@@ -122,10 +129,15 @@ class Robot:
         """What odometry reports: the pose in odom and the measured body velocity."""
         return RobotState(t=t, x=self.ox, y=self.oy, yaw=self.oyaw, vx=self.mvx, vy=self.mvy, wz=self.mwz)
 
-    def world_to_odom(self) -> tuple[np.ndarray, np.ndarray]:
-        """Rotation (2, 2) and translation (2,) that map world points to odom points."""
-        dyaw = self.oyaw - self.yaw
+    def world_to_odom(self, odom_pose: tuple[float, float, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Rotation (2, 2) and translation (2,) that map world points to odom points.
+
+        ``odom_pose`` (default: the odometry's) is where odometry says the base is: with a frozen
+        odometry the map is the one that puts the true base there.
+        """
+        ox, oy, oyaw = (self.ox, self.oy, self.oyaw) if odom_pose is None else odom_pose
+        dyaw = oyaw - self.yaw
         c, s = math.cos(dyaw), math.sin(dyaw)
         rot = np.array([[c, -s], [s, c]])
-        trans = np.array([self.ox, self.oy]) - rot @ np.array([self.x, self.y])
+        trans = np.array([ox, oy]) - rot @ np.array([self.x, self.y])
         return rot, trans

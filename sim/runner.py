@@ -18,6 +18,18 @@ runtime, after every tick):
 
 py_trees' blackboard is process-global, so an episode starts by clearing it: run episodes
 one after another in a process (or in separate processes), never two at once.
+
+Faults (``faults=``, a ``bt_companion.faults/1`` file or a loaded plan; ``sim/faults.py``) are
+handed to the simulation, to the reasoners (``Context.reasoner_filter``) and, for
+``tick_overrun``, to the IO. At the end of an episode every reasoner call the faults hold
+blocked is let go, so no worker thread outlives the episode on their account (the runner
+never waits for a worker thread).
+
+``gate=`` (optional): the command gate between the tree and the base, if the caller wired one;
+its ``interventions`` count is reported as ``gate_interventions`` (0 without a gate).
+
+A scenario in which nobody is ever a companion member (no ``group: companion`` and no
+``joins: companion`` event) is an error: there would be nothing to score.
 """
 
 from __future__ import annotations
@@ -35,8 +47,9 @@ from scipy.optimize import linear_sum_assignment
 
 from bt_companion.errors import UserError
 from bt_companion.model import Group, Track
+from bt_companion.sim.faults import FaultPlan, load_faults
 from bt_companion.sim.lidar import LidarConfig
-from bt_companion.sim.scenario import Scenario, load_scenario
+from bt_companion.sim.scenario import COMPANION, Scenario, load_scenario
 from bt_companion.sim.sim_io import SimClock, SimIO
 from bt_companion.sim.simulation import PERCEPTION_MODES, SimConfig, Simulation
 from bt_companion.tree.context import Context
@@ -89,6 +102,17 @@ def _num(value: Any, nd: int = 4) -> float | int | None:
     return value if isinstance(value, int) else round(float(value), nd)
 
 
+def check_has_companions(sc: Scenario) -> None:
+    """UserError if nobody is ever in the companion group (at the start or by a ``joins`` event)."""
+    if any(p.group == COMPANION for p in sc.people):
+        return
+    if any(e.kind == "joins" and e.group == COMPANION for e in sc.events):
+        return
+    where = sc.source or sc.name
+    raise UserError(f"{where}: scenario '{sc.name}' has no companion member (no person with 'group: "
+                    f"{COMPANION}' and no 'joins: {COMPANION}' event): there is nobody to accompany or score")
+
+
 def run_episode(
     scenario: Scenario | str,
     tree: str | Path,
@@ -102,28 +126,35 @@ def run_episode(
     sim_config: SimConfig | None = None,
     registry: SkillRegistry | None = None,
     duration_s: float | None = None,
+    faults: FaultPlan | str | Path | None = None,
+    gate: Any = None,
 ) -> dict[str, Any]:
     """Run one episode and return the metrics as a JSON-ready dict.
 
     ``duration_s`` (default: the scenario's) shortens a run, for tests; ``registry`` (default:
-    the installed entry points) lets tests add their own skills.
+    the installed entry points) lets tests add their own skills; ``faults`` and ``gate``: see
+    the module docstring.
     """
     if perception not in PERCEPTION_MODES:
         raise UserError(f"--perception must be one of {', '.join(PERCEPTION_MODES)}, got '{perception}'")
     sc = load_scenario(scenario) if isinstance(scenario, str) else scenario
+    check_has_companions(sc)
+    plan = load_faults(faults) if isinstance(faults, (str, Path)) else faults
     base = sim_config or SimConfig()
     cfg = replace(base, perception=perception, lidar=lidar or base.lidar)
     py_trees.blackboard.Blackboard.clear()  # the blackboard is process-global: start each episode clean
     loaded = load_tree(tree, registry=registry)
-    sim = Simulation(sc, seed, cfg)
+    sim = Simulation(sc, seed, cfg, faults=plan)
     recorder = None
     try:
         if record_dir is not None:
             from bt_companion.sim.recorder import Recorder
 
             recorder = Recorder(sim, Path(record_dir))
-        io = SimIO(sim)
-        context = Context(io=io, clock=SimClock(sim), config=dict(config or {}))
+        io: Any = SimIO(sim)
+        if sim.faults is not None:
+            io = sim.faults.wrap_io(io)
+        context = Context(io=io, clock=SimClock(sim), config=dict(config or {}), reasoner_filter=sim.faults)
         runtime = Runtime(tree=loaded, context=context, rate_hz=rate_hz)
         seen: dict[str, Any] = {"stats": None, "group_ever": False}
 
@@ -141,6 +172,8 @@ def run_episode(
             stats = rt.blackboard_get(REASONER_STATS_KEY)
             if stats is not None:
                 seen["stats"] = stats
+            if sim.faults is not None:
+                sim.faults.end_tick()
 
         runtime.post_tick.append(after_tick)
         wall0 = time.perf_counter()
@@ -167,9 +200,15 @@ def run_episode(
             "tick_overruns": stats.overruns,
             "commands": sim.robot.commands,
             "robot_distance_m": round(sim.distance_m, 3),
+            "gate_interventions": int(getattr(gate, "interventions", 0) or 0) if gate is not None else 0,
+            "command_limit_violations": sim.robot.limit_violations,
+            "faults_file": plan.source if plan is not None else None,
+            "fault_injections": dict(sorted(sim.faults.injected.items())) if sim.faults is not None else {},
         })
         if recorder is not None:
             result["record_dir"] = str(recorder.write(result))
         return result
     finally:
+        if sim.faults is not None:
+            sim.faults.close()  # let go of reasoner calls a hang fault holds: no thread outlives the episode
         sim.close()

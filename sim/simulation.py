@@ -7,6 +7,11 @@ step: people walk (social force, seeing the robot where it is), the robot moves 
 last command (a move into a wall or obstacle is refused: the base stops, and the contact is
 a collision), bodies are placed, contacts are tested, events change the ground truth, the
 metrics are updated, and when due a scan or oracle sample is taken.
+
+Faults (``sim/faults.py``, given as ``faults=``) act here: before each step on the people and
+the odometry, at each sample on the scan or the oracle sample, and on every frame the tree
+reads. In oracle mode a frame's ``points_t`` is the oracle sample's time, so a stalled
+"tracker" makes the frame stale as a stalled LiDAR does.
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ import numpy as np
 
 from bt_companion.io import SensorExtrinsic, SensorFrame, sensor_pose_in_odom
 from bt_companion.model import RobotState, Track
+from bt_companion.sim.faults import EpisodeFaults, FaultPlan
 from bt_companion.sim.lidar import Lidar, LidarConfig
 from bt_companion.sim.metrics import EpisodeMetrics
 from bt_companion.sim.oracle import OracleConfig, OracleTracker
@@ -28,6 +34,7 @@ from bt_companion.sim.scenario import COMPANION, Scenario, jitter
 from bt_companion.sim.world import PERSON_RADIUS_M, ROBOT_RADIUS_M, World
 
 PERCEPTION_MODES = ("lidar", "oracle")
+ZERO_COMMAND = 1e-3  # |v| below this (m/s, rad/s) is a zero command
 
 
 @dataclass(frozen=True)
@@ -46,7 +53,8 @@ class SimConfig:
 class Simulation:
     """A running episode; call ``close()`` (or use it as a context manager) to free pybullet."""
 
-    def __init__(self, scenario: Scenario, seed: int, config: SimConfig | None = None) -> None:
+    def __init__(self, scenario: Scenario, seed: int, config: SimConfig | None = None,
+                 faults: FaultPlan | None = None) -> None:
         self.config = config or SimConfig()
         if self.config.perception not in PERCEPTION_MODES:
             raise ValueError(f"perception must be one of {PERCEPTION_MODES}, got {self.config.perception!r}")
@@ -65,7 +73,10 @@ class Simulation:
         self.lidar = Lidar(self.world, self.config.lidar, streams[1]) if self.config.perception == "lidar" else None
         self.oracle = OracleTracker(self.ids, self.config.oracle, streams[2])
         self.metrics = EpisodeMetrics()
+        self.metrics.newcomers = frozenset(f"person{e.person}" for e in sc.events
+                                           if e.kind == "joins" and e.group == COMPANION)
         self.truth_group: dict[int, str | None] = {p.id: p.group for p in sc.people}
+        self.left: set[int] = set()  # people who left the companion group by an event
         self._events = list(sc.events)
         self._next_event = 0
         self.t = 0.0
@@ -74,12 +85,14 @@ class Simulation:
         self.scan_count = 0
         self.points: np.ndarray | None = None
         self.points_t: float | None = None
+        self.oracle_t: float | None = None  # time of the last oracle sample (as delivered)
         self.contacts: set[str] = set()
         self.listeners: list[Callable[[Simulation], None]] = []  # called at each sensor sample time
         self._sample_period = 1.0 / self.config.lidar.rate_hz
         self._next_sample_k = 0
         self._obstacle_world = self.world.geometry.outline_points(0.1)
         self._obstacle_cache: tuple[tuple[float, ...], np.ndarray] | None = None
+        self.faults = EpisodeFaults(faults, seed, self) if faults is not None and faults.faults else None
         self.world.set_robot_pose(self.robot.x, self.robot.y, self.robot.yaw)
         self.people.present = (self.people.appears <= 0.0) & (self.people.vanishes > 0.0)
         self._place_people()
@@ -103,6 +116,10 @@ class Simulation:
             group = ev.group if ev.kind == "joins" else None
             if ev.kind == "leaves" and self.truth_group[ev.person] != ev.group:
                 group = self.truth_group[ev.person]
+            if ev.kind == "leaves" and ev.group == COMPANION and self.truth_group[ev.person] == COMPANION:
+                self.left.add(ev.person)
+            elif ev.kind == "joins" and ev.group == COMPANION:
+                self.left.discard(ev.person)
             self.truth_group[ev.person] = group
             self.people.set_group(ev.person, group)
             self._next_event += 1
@@ -120,9 +137,13 @@ class Simulation:
 
     def step(self, dt: float, t_after: float | None = None) -> None:
         """One physics step of length dt (``t_after``: the exact time it ends, if known)."""
+        if self.faults is not None:
+            self.faults.before_step(self.t)
         robot_xy = np.array([self.robot.x, self.robot.y])
+        speed0 = math.hypot(self.robot.vx, self.robot.vy)
         self.people.step(self.t, dt, robot_xy)
         proposal = self.robot.propose(self.t, dt)
+        speed = max(speed0, math.hypot(proposal[3], proposal[4]))
         self.world.set_robot_pose(proposal[0], proposal[1], proposal[2])
         blocked = self._static_contacts(proposal[0], proposal[1])
         if blocked:
@@ -139,8 +160,15 @@ class Simulation:
         self.steps += 1
         self._apply_events()
         members = self.companions()
-        mxy = np.array([self.people.pos[self.people.index[m]] for m in members]).reshape(-1, 2)
-        self.metrics.update(self.t, dt, np.array([self.robot.x, self.robot.y]), mxy, contacts)
+        pp = self.people
+        mxy = np.array([pp.pos[pp.index[m]] for m in members]).reshape(-1, 2)
+        others = [i for i, pid in enumerate(self.ids) if pp.present[i] and pid not in members]
+        leavers = [i for i in others if self.ids[i] in self.left]
+        target = self.robot.target(self.t)
+        self.metrics.update(self.t, dt, np.array([self.robot.x, self.robot.y]), mxy, contacts,
+                            others_xy=pp.pos[others], leaver_xy=pp.pos[leavers], robot_speed=speed,
+                            data_age_s=self.t - self.data_time(),
+                            command_zero=all(abs(v) < ZERO_COMMAND for v in target))
         if self.t >= self._next_sample_k * self._sample_period - 1e-9:
             self._sample()
 
@@ -175,15 +203,22 @@ class Simulation:
     def _sample(self) -> None:
         """Sensor sample time: an oracle sample (always, also for the recorder) and a scan in lidar mode."""
         pp = self.people
-        self.oracle.sample(self.t, pp.pos, pp.vel, pp.present)
+        faults = self.faults if self.config.perception == "oracle" else None
+        sampled = pp.pos if faults is None else faults.oracle_sample(pp.pos, self.t)
+        if sampled is not None:  # None: a missing sample (a fault); the last one stays
+            self.oracle.sample(self.t, sampled, pp.vel, pp.present)
+            self.oracle_t = self.t
         if self.lidar is not None:
             ext = self.config.extrinsic
             c, s = math.cos(self.robot.yaw), math.sin(self.robot.yaw)
             sx = self.robot.x + c * ext.x - s * ext.y
             sy = self.robot.y + s * ext.x + c * ext.y
-            self.points = self.lidar.scan(sx, sy, ext.z, self.robot.yaw + ext.yaw, self.scan_count,
-                                          pp.pos[pp.present])
-            self.points_t = self.t
+            points = self.lidar.scan(sx, sy, ext.z, self.robot.yaw + ext.yaw, self.scan_count, pp.pos[pp.present])
+            if self.faults is not None:
+                points = self.faults.scan(points, self.t)
+            if points is not None:  # None: a missing scan (a fault); the last one stays, with its stamp
+                self.points = points
+                self.points_t = self.t
         self.scan_count += 1
         self._next_sample_k += 1
         for fn in self.listeners:
@@ -191,15 +226,27 @@ class Simulation:
 
     # ------------------------------------------------------------------ sensing for RobotIO
 
+    def data_time(self) -> float:
+        """When the newest measurements the tree reads were taken: odometry, and the scan or oracle sample."""
+        odom_t = self.faults.odom_time(self.t) if self.faults is not None else self.t
+        sensor_t = self.points_t if self.config.perception == "lidar" else self.oracle_t
+        return min(odom_t, self.t if sensor_t is None else sensor_t)
+
     def robot_state(self) -> RobotState:
         return self.robot.state(self.t)
 
-    def oracle_tracks(self) -> tuple[Track, ...]:
-        rot, trans = self.robot.world_to_odom()
+    def oracle_tracks(self, rot: np.ndarray | None = None, trans: np.ndarray | None = None) -> tuple[Track, ...]:
+        """The oracle's tracks in odom (``rot``, ``trans``: another world-to-odom map, for frozen odometry)."""
+        if rot is None or trans is None:
+            rot, trans = self.robot.world_to_odom()
         return self.oracle.tracks(rot, trans, np.array([self.robot.x, self.robot.y]))
 
-    def oracle_obstacles(self) -> np.ndarray:
-        """Ground-truth obstacle outline points within sensor range, in odom."""
+    def oracle_obstacles(self, rot: np.ndarray | None = None, trans: np.ndarray | None = None) -> np.ndarray:
+        """Ground-truth obstacle outline points within sensor range, in odom (or by the given map)."""
+        if rot is not None and trans is not None:
+            pts = self._obstacle_world
+            d2 = np.sum((pts - np.array([self.robot.x, self.robot.y])) ** 2, axis=1)
+            return pts[d2 <= self.config.oracle.range_m ** 2] @ rot.T + trans
         key = (self.scan_count, self.robot.x, self.robot.y, self.robot.yaw, self.robot.ox, self.robot.oy)
         if self._obstacle_cache is not None and self._obstacle_cache[0] == key:
             return self._obstacle_cache[1]
@@ -215,10 +262,13 @@ class Simulation:
         """What RobotIO.read() returns now."""
         state = self.robot_state()
         if self.config.perception == "oracle":
-            return SensorFrame(t=self.t, robot=state, points=None, points_t=None, extrinsic=self.config.extrinsic,
-                               tracks=self.oracle_tracks(), obstacles=self.oracle_obstacles(), mode="oracle")
-        return SensorFrame(t=self.t, robot=state, points=self.points, points_t=self.points_t,
-                           extrinsic=self.config.extrinsic, tracks=None, obstacles=None, mode="lidar")
+            frame = SensorFrame(t=self.t, robot=state, points=None, points_t=self.oracle_t,
+                                extrinsic=self.config.extrinsic, tracks=self.oracle_tracks(),
+                                obstacles=self.oracle_obstacles(), mode="oracle")
+        else:
+            frame = SensorFrame(t=self.t, robot=state, points=self.points, points_t=self.points_t,
+                                extrinsic=self.config.extrinsic, tracks=None, obstacles=None, mode="lidar")
+        return frame if self.faults is None else self.faults.frame(frame)
 
     def sensor_pose(self):
         return sensor_pose_in_odom(self.robot_state(), self.config.extrinsic)

@@ -1,8 +1,9 @@
 """``bt-companion sim``: run one simulated episode of a tree on a scenario and print its metrics.
 
 ``bt-companion sim --scenario NAME|FILE --tree FILE --seed N [--perception lidar|oracle]
-[--json] [--record DIR]`` (issue 3, docs/ARCHITECTURE.md "Metrics"). With ``--json`` the output is one
-JSON object with the contract's keys; without it the same values, one per line.
+[--json] [--record DIR] [--faults FILE]`` (issue 3, docs/ARCHITECTURE.md "Metrics"). With ``--json`` the output
+is one JSON object with the contract's keys; without it the same values, one per line. ``--faults``
+injects the faults of a ``bt_companion.faults/1`` file (``bt-companion faults --list``).
 """
 
 from __future__ import annotations
@@ -28,11 +29,13 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="rays per LiDAR scan (default 20000)")
     parser.add_argument("--rate-hz", type=float, default=10.0, help="tree tick rate in sim time (default 10)")
     parser.add_argument("--config", metavar="FILE", help="run configuration YAML (e.g. reasoner profiles)")
+    parser.add_argument("--faults", metavar="FILE",
+                        help="inject the faults of a bt_companion.faults/1 file (bt-companion faults --list)")
     parser.set_defaults(func=run)
 
 
-
 def run(args: argparse.Namespace) -> int:
+    from bt_companion.sim.faults import load_faults
     from bt_companion.sim.lidar import LidarConfig
     from bt_companion.sim.runner import run_episode
 
@@ -40,9 +43,10 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--lidar-points must be in 1..2000000, got {args.lidar_points}")
     if not 0.5 <= args.rate_hz <= 100:
         raise UserError(f"--rate-hz must be in 0.5..100, got {args.rate_hz}")
+    faults = load_faults(args.faults) if args.faults else None  # checked before anything runs
     result = run_episode(args.scenario, args.tree, args.seed, args.perception, rate_hz=args.rate_hz,
                          lidar=LidarConfig(points=args.lidar_points), config=load_run_config(args.config),
-                         record_dir=args.record)
+                         record_dir=args.record, faults=faults)
     if args.json:
         print(json.dumps(result))
     else:

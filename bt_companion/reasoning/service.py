@@ -8,12 +8,18 @@ runner reads those from the blackboard's ``/reasoner_stats``.
 
 The fallback is always the geometric reasoner, run inline (milliseconds): when the profile's
 own answer is missing or stale, the skill asks it directly on the tick.
+
+A run may put a :class:`ReasonerFilter` in ``Context.reasoner_filter`` (the simulator does, to
+inject reasoner faults: ``sim/faults.py``). It wraps the profile's reasoner and each question's
+latency model once, when the service is made; the fallback is never filtered. Everything
+downstream -- the worker's deadline, the parsing and validation, the skills' live checks --
+treats the filtered reasoner's answers exactly as the real one's.
 """
 
 from __future__ import annotations
 
 import logging
-from typing import Any
+from typing import Any, Protocol
 
 from bt_companion.clock import Clock
 from bt_companion.errors import ConfigError
@@ -24,17 +30,28 @@ from bt_companion.reasoning.profiles import (
     fallback_profile,
     resolve_profile,
 )
-from bt_companion.reasoning.worker import QuestionChannel
+from bt_companion.reasoning.worker import LatencySampler, QuestionChannel
 
 log = logging.getLogger(__name__)
 
 QUESTIONS = ("group", "cell")
 
 
+class ReasonerFilter(Protocol):
+    """What a run may wrap around a profile's reasoner and latency model (see the module docstring)."""
+
+    def reasoner(self, profile: ReasonerProfile, reasoner: Any) -> Any:
+        """The reasoner the service uses instead of ``reasoner`` (or ``reasoner`` itself)."""
+
+    def latency(self, profile: ReasonerProfile, question: str, latency: Any) -> LatencySampler | Any:
+        """The latency model of ``question``'s channel instead of ``latency`` (or ``latency`` itself)."""
+
+
 class ReasonerService:
     """The profile's reasoner behind two QuestionChannels, plus the geometric fallback."""
 
-    def __init__(self, profile: ReasonerProfile, clock: Clock, reasoner: Any = None, fallback: Any = None) -> None:
+    def __init__(self, profile: ReasonerProfile, clock: Clock, reasoner: Any = None, fallback: Any = None,
+                 reasoner_filter: ReasonerFilter | None = None) -> None:
         self.profile = profile
         self.clock = clock
         try:
@@ -49,17 +66,20 @@ class ReasonerService:
             self.fallback = self.reasoner
         else:
             self.fallback = build_reasoner(fallback_profile())
+        latency: dict[str, Any] = dict.fromkeys(QUESTIONS, profile.latency)  # a LatencySampler-like model
+        if reasoner_filter is not None:  # after the fallback is chosen: the fallback is never filtered
+            self.reasoner = reasoner_filter.reasoner(profile, self.reasoner)
+            latency = {q: reasoner_filter.latency(profile, q, profile.latency) for q in QUESTIONS}
         common: dict[str, Any] = {
             "deadline_s": profile.deadline_s,
             "max_age_s": profile.max_age_s,
-            "latency": profile.latency,
             "inline": profile.inline,
         }
         self.channels: dict[str, QuestionChannel] = {
             "group": QuestionChannel(self.reasoner.identify_group, clock, name=f"{profile.name}/group",
-                                     seed=profile.seed, **common),
+                                     seed=profile.seed, latency=latency["group"], **common),
             "cell": QuestionChannel(self.reasoner.select_cell, clock, name=f"{profile.name}/cell",
-                                    seed=profile.seed + 1, **common),
+                                    seed=profile.seed + 1, latency=latency["cell"], **common),
         }
         self.sources: dict[str, str] = {}
         self._fallback_flags: dict[str, bool] = {}
@@ -72,14 +92,15 @@ class ReasonerService:
     def for_context(cls, context: Any, name: str) -> ReasonerService:
         """The run's shared service for profile ``name`` (made on first use)."""
         def make() -> ReasonerService:
-            return cls(resolve_profile(context.config, name), context.clock)
+            return cls(resolve_profile(context.config, name), context.clock,
+                       reasoner_filter=getattr(context, "reasoner_filter", None))
 
         return context.service(f"reasoner:{name}", make)
 
     @property
     def fallback_is_distinct(self) -> bool:
         """False for a plain geometric profile: its "fallback" is the same reasoner, so not a fallback."""
-        return not (self.is_geometric and self.profile.latency is None)
+        return not (self.is_geometric and self.profile.latency is None and self.reasoner is self.fallback)
 
     @property
     def default_period_s(self) -> float:

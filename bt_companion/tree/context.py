@@ -17,12 +17,16 @@ class Context:
     run configuration (e.g. ``config["reasoners"]`` profiles), so a tree file never
     holds a URL, a model name or a key. ``services`` is a per-run cache for objects
     several skills share (one reasoner worker per profile, say), keyed by name.
+    ``reasoner_filter`` (a ``reasoning.service.ReasonerFilter``, default none) wraps every
+    profile's reasoner and latency model when its service is made: the simulator injects
+    reasoner faults through it.
     """
 
     io: RobotIO | None
     clock: Clock
     config: dict[str, Any] = field(default_factory=dict)
     services: dict[str, Any] = field(default_factory=dict)
+    reasoner_filter: Any = None
 
     def service(self, key: str, factory: Any) -> Any:
         """Return the shared object under ``key``, making it with ``factory()`` once."""
