@@ -12,7 +12,7 @@ from bt_companion.io import SensorFrame
 from bt_companion.perception.detect import WALL_SUPPORT_MARGIN_M, DetectorConfig
 from bt_companion.perception.factory import DETECTORS, make_detector
 from bt_companion.perception.pipeline import PeoplePerception
-from bt_companion.perception.track import PeopleTracker, TrackerConfig
+from bt_companion.perception.track import PeopleTracker, TrackerConfig, finite_tracks
 from bt_companion.tree.skill import Param, Skill, config_from, params_from
 
 Status = py_trees.common.Status
@@ -70,9 +70,13 @@ class DetectPeople(Skill):
         if frame is None:
             return self._no_data("no sensor frame yet")
         if frame.tracks is not None:
-            obstacles = frame.obstacles if frame.obstacles is not None else np.zeros((0, 2))
-            self._publish(tuple(frame.tracks), np.asarray(obstacles, dtype=float).reshape(-1, 2))
-            self.feedback_message = f"oracle: {len(frame.tracks)} tracks"
+            obstacles = np.asarray(frame.obstacles if frame.obstacles is not None else np.zeros((0, 2)),
+                                   dtype=float).reshape(-1, 2)
+            tracks = finite_tracks(frame.tracks)
+            dropped = len(frame.tracks) - len(tracks)
+            self._publish(tracks, obstacles[np.isfinite(obstacles).all(axis=1)])
+            self.feedback_message = f"oracle: {len(tracks)} tracks" + (f" ({dropped} non-finite dropped)"
+                                                                       if dropped else "")
             return Status.SUCCESS
         if frame.points is None:
             return self._no_data("frame has neither points nor oracle tracks")

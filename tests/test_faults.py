@@ -432,8 +432,6 @@ def test_the_service_filters_the_profiles_reasoner_never_the_fallback():
     assert plain.fallback is plain.reasoner and not plain.fallback_is_distinct
 
 
-@pytest.mark.xfail(strict=True, reason="worker.py: a request whose thread hangs past its deadline keeps the "
-                                       "channel busy until the thread returns, so nothing is asked again")
 def test_a_hung_threaded_call_is_retried_after_its_deadline():
     sc = group_scene()
     clock = ManualClock(0.0)
@@ -495,9 +493,15 @@ def test_sim_json_with_faults_end_to_end(tmp_path, capsys, write_yaml):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason="one NaN in one track aborts the run: space.build_space (via "
-                                       "skills/build_interaction_space.py) raises; DetectPeople must drop "
-                                       "non-finite tracks")
 def test_a_nan_in_one_track_does_not_abort_the_run():
     r = run_episode(scene(duration=4.0), "companion", 0, faults=plan("{kind: track_nan, t_s: [1, 2]}"))
     assert r["duration_s"] == pytest.approx(4.0)
+    assert not r["collision"] and r["min_person_distance_m"] > 0.45
+
+
+def test_non_finite_tracks_are_dropped_and_the_rest_kept():
+    from bt_companion.model import Track
+    from bt_companion.perception.track import finite_tracks
+
+    good, bad = Track(id=1, t=0.0, x=1.0, y=0.0), Track(id=2, t=0.0, x=float("nan"), y=0.0)
+    assert finite_tracks([good, bad, Track(id=3, t=0.0, x=0.0, y=0.0, vx=float("inf"))]) == (good,)

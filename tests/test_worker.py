@@ -9,7 +9,7 @@ from dataclasses import dataclass
 import pytest
 
 from bt_companion.reasoning.profiles import LatencyModel
-from bt_companion.reasoning.worker import QuestionChannel
+from bt_companion.reasoning.worker import MAX_ABANDONED_RUNNING, QuestionChannel
 from bt_companion.tree.clock import ManualClock
 
 
@@ -49,33 +49,35 @@ def _wait_until(pred, timeout: float = 3.0) -> None:
         time.sleep(0.005)
 
 
-def test_slow_reasoner_never_blocks_and_deadline_abandons_it():
+def test_slow_reasoner_never_blocks_and_a_missed_deadline_frees_the_channel():
+    """A call that hangs past its deadline is abandoned and the next question is asked at once
+    (a hung server is retried, not waited for), up to MAX_ABANDONED_RUNNING calls left behind."""
     clock = ManualClock()
-    slow = Blocking(max_s=3.0)
+    slow = Blocking(max_s=5.0)
     ch = QuestionChannel(slow, clock, name="group", deadline_s=1.0, max_age_s=5.0)
     worst = 0.0
     try:
-        for k in range(30):  # 3 s of ticks at 10 Hz on the manual clock
+        for k in range(40):  # 4 s of ticks at 10 Hz on the manual clock, a new scene every second
             t0 = time.perf_counter()
             if k % 10 == 0:
                 ch.submit(clock.now(), f"scene@{clock.now():.1f}")
             ch.poll()
             worst = max(worst, time.perf_counter() - t0)
             clock.advance(0.1)
-        # The 3 s reasoner is far from done in wall time; every tick returned at once.
+        # The reasoner is far from done in wall time; every tick returned at once.
         assert worst < 0.1, f"a tick took {worst * 1000:.1f} ms while the reasoner was busy"
-        assert ch.stats.deadline_missed == 1
         assert ch.last_error.startswith("deadline")
-        assert ch.busy  # still one request in flight: the abandoned one has not returned yet
-        assert slow.calls == ["scene@0.0"]  # no second request started beside it
-        assert ch.stats.superseded == 1  # scene@1.0 was replaced by scene@2.0
+        # each second's scene was asked as soon as the one before it missed its deadline, until
+        # MAX_ABANDONED_RUNNING hung calls were left running; then the channel waits
+        assert slow.calls == [f"scene@{i}.0" for i in range(MAX_ABANDONED_RUNNING + 1)]
+        assert ch.stats.deadline_missed == MAX_ABANDONED_RUNNING + 1
+        assert ch.busy and ch.has_pending
     finally:
         slow.release.set()
-    _wait_until(lambda: ch.poll() is not None or not ch.busy or len(slow.calls) == 2)
-    # The abandoned answer is discarded; the newest pending scene is asked next.
-    _wait_until(lambda: len(slow.calls) == 2)
-    assert slow.calls[1] == "scene@2.0"
-    assert ch.latest is None or ch.latest.answer.value != "scene@0.0"
+    # the hung calls return: their answers are dropped, and the newest pending scene is asked
+    _wait_until(lambda: ch.poll() is not None or len(slow.calls) == MAX_ABANDONED_RUNNING + 2)
+    assert slow.calls[-1] == "scene@3.0"
+    assert ch.latest is None or ch.latest.answer.value == "scene@3.0"
     ch.close()
 
 

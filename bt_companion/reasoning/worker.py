@@ -28,7 +28,7 @@ import dataclasses
 import logging
 import threading
 from collections.abc import Callable
-from concurrent.futures import Future, ThreadPoolExecutor
+from concurrent.futures import Future
 from dataclasses import dataclass
 from typing import Any, Generic, TypeVar
 
@@ -40,6 +40,10 @@ log = logging.getLogger(__name__)
 
 A = TypeVar("A")  # GroupAnswer or CellAnswer
 _EPS = 1e-9  # clocks that add 0.1 s steps drift by ~1e-15; a release at t must happen at t
+# Calls abandoned at their deadline whose threads still run (a hung server). The channel is
+# freed for a new request while fewer than this many are left behind; past it the channel
+# stays busy rather than pile threads onto a server that does not answer.
+MAX_ABANDONED_RUNNING = 2
 
 
 class LatencySampler:
@@ -124,7 +128,7 @@ class QuestionChannel(Generic[A]):
         self._in_flight: _InFlight | None = None
         self._pending: tuple[Any, ...] | None = None
         self._latest: Delivered[A] | None = None
-        self._executor: ThreadPoolExecutor | None = None
+        self._abandoned_running: list[Future[Any]] = []
         self._closed = False
 
     # -- asking ------------------------------------------------------------------------
@@ -160,10 +164,23 @@ class QuestionChannel(Generic[A]):
         if self._inline:
             job.result = self._call(request)
         else:
-            if self._executor is None:
-                self._executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix=f"reasoner-{self.name}")
-            job.future = self._executor.submit(self._call, request)
+            job.future = self._run_in_thread(request)
         self._in_flight = job
+
+    def _run_in_thread(self, request: tuple[Any, ...]) -> Future[Any]:
+        """The call on a daemon thread of its own.
+
+        Why not a ThreadPoolExecutor: its threads are joined when the interpreter exits, so
+        one HTTP call hanging on a dead server would hold the process (and the robot's
+        shutdown) until it returns. A daemon thread is left behind instead.
+        """
+        future: Future[Any] = Future()
+
+        def work() -> None:
+            future.set_result(self._call(request))
+
+        threading.Thread(target=work, name=f"reasoner-{self.name}", daemon=True).start()
+        return future
 
     def _call(self, request: tuple[Any, ...]) -> Any:
         try:
@@ -194,6 +211,17 @@ class QuestionChannel(Generic[A]):
                 self.stats.deadline_missed += 1
                 self.last_error = f"deadline: no answer within {self.deadline_s:.2f} s"
                 log.warning("%s: %s", self.name, self.last_error)
+        self._abandoned_running = [f for f in self._abandoned_running if not f.done()]
+        if job.abandoned and not computed and len(self._abandoned_running) < MAX_ABANDONED_RUNNING:
+            # free the channel: the hung call runs on (its answer will be dropped) and the
+            # next question is asked at once, so a hung server is retried, not waited for
+            assert job.future is not None
+            self._abandoned_running.append(job.future)
+            self._in_flight = None
+            if self._pending is not None:
+                request, self._pending = self._pending, None
+                self._start(request)
+            return None
         if not computed or (not released and not job.abandoned):
             return None
         result = job.result if job.future is None else job.future.result()
@@ -243,9 +271,6 @@ class QuestionChannel(Generic[A]):
         return self._latest if self._latest.age(now) <= self.max_age_s + _EPS else None
 
     def close(self) -> None:
-        """Stop accepting requests; a running thread is not waited for."""
+        """Stop accepting requests; a running thread is not waited for (it is a daemon)."""
         self._closed = True
         self._pending = None
-        if self._executor is not None:
-            self._executor.shutdown(wait=False, cancel_futures=True)
-            self._executor = None
