@@ -28,6 +28,8 @@ import math
 from pathlib import Path
 from typing import IO, Any
 
+from bt_companion.errors import UserError
+
 KINDS = ("episode", "ask", "answer", "reject", "fallback_on", "fallback_off", "membership", "gate", "stop")
 SERVICE_KEY = "decisions"
 MAX_TEXT = 2000  # a model's reasoning text is cut here: a log line must stay readable
@@ -61,8 +63,11 @@ class DecisionLog:
         self._keep = keep
         self._file: IO[str] | None = None
         if self.path is not None:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            self._file = self.path.open("w", encoding="utf-8")
+            try:
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+                self._file = self.path.open("w", encoding="utf-8")
+            except OSError as exc:
+                raise UserError(f"cannot write the decision log {self.path}: {exc.strerror or exc}") from None
 
     def record(self, t: float, kind: str, **fields: Any) -> None:
         if kind not in KINDS:

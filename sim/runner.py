@@ -25,8 +25,15 @@ handed to the simulation, to the reasoners (``Context.reasoner_filter``) and, fo
 blocked is let go, so no worker thread outlives the episode on their account (the runner
 never waits for a worker thread).
 
-``gate=`` (optional): the command gate between the tree and the base, if the caller wired one;
-its ``interventions`` count is reported as ``gate_interventions`` (0 without a gate).
+The tree reaches the base only through the command gate (``control/gate.py``, limits from the run
+config's ``safety:`` section); its interventions are ``gate_interventions`` and ``gate`` lines of
+the decision log. ``gate=False`` takes it away, for tests of the metrics that must be able to
+collide; no command-line flag or config does.
+
+Every episode keeps a decision log (``bt_companion/decisions.py``); with ``decisions=FILE`` or a
+``record_dir`` it is written as ``decisions.jsonl``, its first line a header that
+``bt-companion replay`` runs the episode again from. ``reasoner_filter=`` wraps the profiles'
+reasoners before the faults do (the replay feeds recorded answers this way).
 
 A scenario in which nobody is ever a companion member (no ``group: companion`` and no
 ``joins: companion`` event) is an error: there would be nothing to score.
@@ -34,6 +41,7 @@ A scenario in which nobody is ever a companion member (no ``group: companion`` a
 
 from __future__ import annotations
 
+import json
 import math
 import time
 from collections.abc import Mapping
@@ -45,8 +53,11 @@ import numpy as np
 import py_trees
 from scipy.optimize import linear_sum_assignment
 
+from bt_companion.control.gate import gate_io
+from bt_companion.decisions import KINDS, DecisionLog
+from bt_companion.decisions import SERVICE_KEY as DECISIONS_KEY
 from bt_companion.errors import UserError
-from bt_companion.model import Group, Track
+from bt_companion.model import Goal, Group, Track
 from bt_companion.sim.faults import FaultPlan, load_faults
 from bt_companion.sim.lidar import LidarConfig
 from bt_companion.sim.scenario import COMPANION, Scenario, load_scenario
@@ -58,6 +69,8 @@ from bt_companion.tree.registry import SkillRegistry
 from bt_companion.tree.runtime import Runtime
 
 GROUP_KEY = "/group"
+GOAL_KEY = "/goal"
+GATE_HISTORY = 4096  # gate events kept between ticks: far more than one tick can make
 TRACKS_KEY = "/tracks"
 REASONER_STATS_KEY = "/reasoner_stats"
 MATCH_GATE_M = 1.0
@@ -86,6 +99,39 @@ def map_to_truth(ids: frozenset[int], tracks: tuple[Track, ...] | None, sim: Sim
     else:
         out |= {-(tr.id + 1) for tr in wanted}
     return frozenset(out)
+
+
+def _vlm_steered(goal: Any) -> bool:
+    """The tick's goal came from a VLM's answer: its source is a profile label whose backend is
+    not the geometric reasoner (``vlm:openai``), not a fallback, a held value or a fixed cell."""
+    source = getattr(goal, "source", None) if isinstance(goal, Goal) else None
+    if not isinstance(source, str) or ":" not in source or source.startswith(("geometric", "none", "held")):
+        return False
+    return not source.split(":", 1)[1].startswith("geometric")
+
+
+class _ChainedFilter:
+    """Two reasoner filters in turn: the caller's (a replay's recorded answers), then the faults'."""
+
+    def __init__(self, first: Any, second: Any) -> None:
+        self.first, self.second = first, second
+
+    def reasoner(self, profile: Any, reasoner: Any) -> Any:
+        return self.second.reasoner(profile, self.first.reasoner(profile, reasoner))
+
+    def latency(self, profile: Any, question: str, latency: Any) -> Any:
+        return self.second.latency(profile, question, self.first.latency(profile, question, latency))
+
+
+def _chain(first: Any, second: Any) -> Any:
+    if first is None or second is None:
+        return first if second is None else second
+    return _ChainedFilter(first, second)
+
+
+def _loggable(config: Mapping[str, Any] | None) -> dict[str, Any]:
+    """The run config as the log keeps it: plain values only (it names key variables, never keys)."""
+    return json.loads(json.dumps(dict(config or {}), default=str))
 
 
 def _stat(obj: Any, *names: str) -> Any:
@@ -127,7 +173,9 @@ def run_episode(
     registry: SkillRegistry | None = None,
     duration_s: float | None = None,
     faults: FaultPlan | str | Path | None = None,
-    gate: Any = None,
+    gate: bool = True,
+    decisions: str | Path | DecisionLog | None = None,
+    reasoner_filter: Any = None,
 ) -> dict[str, Any]:
     """Run one episode and return the metrics as a JSON-ready dict.
 
@@ -144,6 +192,12 @@ def run_episode(
     cfg = replace(base, perception=perception, lidar=lidar or base.lidar)
     py_trees.blackboard.Blackboard.clear()  # the blackboard is process-global: start each episode clean
     loaded = load_tree(tree, registry=registry)
+    if isinstance(decisions, DecisionLog):  # the caller's log (replay reads its entries)
+        log, log_path = decisions, decisions.path
+    else:
+        log_path = Path(decisions) if decisions is not None else (
+            Path(record_dir) / "decisions.jsonl" if record_dir is not None else None)
+        log = DecisionLog(log_path)
     sim = Simulation(sc, seed, cfg, faults=plan)
     recorder = None
     try:
@@ -151,12 +205,21 @@ def run_episode(
             from bt_companion.sim.recorder import Recorder
 
             recorder = Recorder(sim, Path(record_dir))
+        clock = SimClock(sim)
         io: Any = SimIO(sim)
         if sim.faults is not None:
             io = sim.faults.wrap_io(io)
-        context = Context(io=io, clock=SimClock(sim), config=dict(config or {}), reasoner_filter=sim.faults)
+        gated = gate_io(io, config, clock, history=GATE_HISTORY) if gate else None
+        log.record(0.0, "episode", scenario=sc.name, scenario_file=sc.source, seed=seed, tree=str(tree),
+                   perception=perception, rate_hz=rate_hz, duration_s=duration_s, gate=gate,
+                   faults_file=plan.source if plan is not None else None, config=_loggable(config))
+        context = Context(io=gated if gated is not None else io, clock=clock, config=dict(config or {}),
+                          reasoner_filter=_chain(reasoner_filter, sim.faults))
+        context.services[DECISIONS_KEY] = log
         runtime = Runtime(tree=loaded, context=context, rate_hz=rate_hz)
-        seen: dict[str, Any] = {"stats": None, "group_ever": False}
+        if gated is not None:
+            runtime.post_tick.append(gated.post_tick)  # the command timeout
+        seen: dict[str, Any] = {"stats": None, "group_ever": False, "gate_seen": 0, "ticks": 0, "vlm_ticks": 0}
 
         def after_tick(rt: Runtime) -> None:
             group = rt.blackboard_get(GROUP_KEY)
@@ -174,6 +237,15 @@ def run_episode(
                 seen["stats"] = stats
             if sim.faults is not None:
                 sim.faults.end_tick()
+            seen["ticks"] += 1
+            seen["vlm_ticks"] += int(_vlm_steered(rt.blackboard_get(GOAL_KEY)))
+            if gated is not None:  # the gate's interventions since the last tick, into the log
+                total = gated.gate.intervention_count
+                new = total - seen["gate_seen"]
+                for event in list(gated.gate.events)[-new:] if new > 0 else ():
+                    entry = event.as_log()
+                    log.record(float(entry.pop("t")), str(entry.pop("kind")), **entry)
+                seen["gate_seen"] = total
 
         runtime.post_tick.append(after_tick)
         wall0 = time.perf_counter()
@@ -200,7 +272,10 @@ def run_episode(
             "tick_overruns": stats.overruns,
             "commands": sim.robot.commands,
             "robot_distance_m": round(sim.distance_m, 3),
-            "gate_interventions": int(getattr(gate, "interventions", 0) or 0) if gate is not None else 0,
+            "gate_interventions": gated.gate.intervention_count if gated is not None else 0,
+            "vlm_steered_frac": round(seen["vlm_ticks"] / seen["ticks"], 4) if seen["ticks"] else 0.0,
+            "decisions": str(log_path) if log_path is not None else None,
+            "decision_counts": {k: log.count(k) for k in KINDS if k != "episode" and log.count(k)},
             "command_limit_violations": sim.robot.limit_violations,
             "faults_file": plan.source if plan is not None else None,
             "fault_injections": dict(sorted(sim.faults.injected.items())) if sim.faults is not None else {},
@@ -209,6 +284,7 @@ def run_episode(
             result["record_dir"] = str(recorder.write(result))
         return result
     finally:
+        log.close()
         if sim.faults is not None:
             sim.faults.close()  # let go of reasoner calls a hang fault holds: no thread outlives the episode
         sim.close()

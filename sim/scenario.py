@@ -11,6 +11,15 @@ Documented extensions of the contract (all optional, defaults in brackets):
 ``robot.max_yaw_rate_rps`` [2.0], ``robot.odom_noise`` [0.0, fraction of speed];
 ``box.height_m`` / ``cylinder.height_m`` [1.2]; person ``radius_m`` is not offered (bodies are
 fixed at shoulder width 0.45 m).
+
+What a scenario may say is bounded, so that nonsense is an error here and never a strange run:
+a file of at most 100 kB (``yamlsrc.MAX_YAML_BYTES``) and 100 levels of nesting, no YAML aliases
+of collections; every number finite and within +-1e6; coordinates within +-``MAX_COORD_M``
+(1000 m) and each world axis at most ``MAX_EXTENT_M`` (500 m) long; ``duration_s`` at most
+``MAX_DURATION_S`` (3600 s); walking speeds (a person's and a waypoint's) at most
+``MAX_WALK_MPS`` (3 m/s); at least one person in the ``companion`` group at t=0 (there is
+nobody to accompany otherwise, and every metric would be vacuous); and the robot's start at
+least ``MIN_START_GAP_M`` (0.6 m) from every person's start.
 """
 
 from __future__ import annotations
@@ -25,9 +34,17 @@ import numpy as np
 import yaml
 
 from bt_companion.errors import UserError
+from bt_companion.yamlsrc import MAX_YAML_BYTES, YamlSourceError, compose_yaml, construct_scalar
 
 FORMAT = "bt_companion.scenario/1"
 COMPANION = "companion"
+#: Limits of what a scenario may say (the module docstring says why).
+MAX_NUMBER = 1e6
+MAX_COORD_M = 1000.0
+MAX_EXTENT_M = 500.0
+MAX_DURATION_S = 3600.0
+MAX_WALK_MPS = 3.0
+MIN_START_GAP_M = 0.6
 
 
 @dataclass(frozen=True)
@@ -137,7 +154,13 @@ class _Reader:
 
     def __init__(self, filename: str) -> None:
         self.filename = filename
-        self._construct = yaml.constructor.SafeConstructor()
+
+    def _value(self, node: yaml.Node) -> object:
+        """A scalar node's value; a tag that cannot be constructed is an error naming its line."""
+        try:
+            return construct_scalar(node, self.filename)
+        except YamlSourceError as exc:
+            raise UserError(str(exc)) from None
 
     def error(self, node: yaml.Node | None, field: str, msg: str) -> UserError:
         line = f":{node.start_mark.line + 1}" if node is not None else ""
@@ -151,8 +174,10 @@ class _Reader:
             raise self.error(node, field, f"expected a mapping, got {self._describe(node)}")
         out: dict[str, yaml.Node] = {}
         for knode, vnode in node.value:
-            key = self._construct.construct_object(knode, deep=True)
+            key = self._value(knode) if isinstance(knode, yaml.ScalarNode) else None
             if not isinstance(key, str):
+                if not isinstance(knode, yaml.ScalarNode):
+                    raise self.error(knode, field, f"keys must be strings, got {self._describe(knode)}")
                 raise self.error(knode, field, f"keys must be strings, got {key!r}")
             if key not in allowed:
                 close = difflib.get_close_matches(key, allowed, n=1)
@@ -174,7 +199,7 @@ class _Reader:
     def scalar(self, node: yaml.Node, field: str) -> object:
         if not isinstance(node, yaml.ScalarNode):
             raise self.error(node, field, f"expected a single value, got {self._describe(node)}")
-        return self._construct.construct_object(node, deep=True)
+        return self._value(node)
 
     def number(
         self, node: yaml.Node, field: str, *, min_value: float | None = None, positive: bool = False
@@ -182,6 +207,8 @@ class _Reader:
         value = self.scalar(node, field)
         if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
             raise self.error(node, field, f"expected a number, got {value!r}")
+        if abs(value) > MAX_NUMBER:
+            raise self.error(node, field, f"{value:g} is out of range (at most {MAX_NUMBER:g} in size)")
         if positive and value <= 0:
             raise self.error(node, field, f"must be > 0, got {value!r}")
         if min_value is not None and value < min_value:
@@ -211,7 +238,7 @@ class _Reader:
             return "a mapping"
         if isinstance(node, yaml.SequenceNode):
             return "a list"
-        return repr(self._construct.construct_object(node, deep=True))
+        return repr(self._value(node))
 
 
 # --------------------------------------------------------------------------- parsing
@@ -227,12 +254,9 @@ def parse_scenario(text: str, filename: str) -> Scenario:
     """Parse and validate scenario text; ``filename`` is used in error messages only."""
     rd = _Reader(filename)
     try:
-        root = yaml.compose(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        line = f":{mark.line + 1}" if mark is not None else ""
-        problem = getattr(exc, "problem", None) or str(exc)
-        raise UserError(f"{filename}{line}: not valid YAML: {problem}") from None
+        root = compose_yaml(text, filename)  # bounded: size, nesting, aliases; one-line errors
+    except YamlSourceError as exc:
+        raise UserError(str(exc)) from None
     if root is None:
         raise UserError(f"{filename}: empty scenario file")
     top = rd.mapping(root, "", _TOP, required=("format", "name", "duration_s", "world", "robot", "people"))
@@ -243,6 +267,8 @@ def parse_scenario(text: str, filename: str) -> Scenario:
     name = rd.string(top["name"], "name")
     description = rd.string(top["description"], "description") if "description" in top else ""
     duration = rd.number(top["duration_s"], "duration_s", positive=True)
+    if duration > MAX_DURATION_S:
+        raise rd.error(top["duration_s"], "duration_s", f"{duration:g} s is longer than {MAX_DURATION_S:g} s")
 
     world = rd.mapping(top["world"], "world", ("bounds_m", "wall_height_m"), required=("bounds_m",))
     bnode = world["bounds_m"]
@@ -251,6 +277,10 @@ def parse_scenario(text: str, filename: str) -> Scenario:
     y0, y1 = rd.vector(b["y"], "world.bounds_m.y", 2)
     if x1 - x0 < 2.0 or y1 - y0 < 2.0:
         raise rd.error(bnode, "world.bounds_m", "each range must be [min, max] with max - min >= 2 m")
+    for axis, lo, hi in (("x", x0, x1), ("y", y0, y1)):
+        if max(abs(lo), abs(hi)) > MAX_COORD_M or hi - lo > MAX_EXTENT_M:
+            raise rd.error(b[axis], f"world.bounds_m.{axis}", f"[{lo:g}, {hi:g}] must lie within +-{MAX_COORD_M:g} m "
+                           f"and be at most {MAX_EXTENT_M:g} m long")
     bounds = (x0, x1, y0, y1)
     wall_h = rd.number(world["wall_height_m"], "world.wall_height_m", positive=True) if "wall_height_m" in world \
         else 2.0
@@ -271,6 +301,15 @@ def parse_scenario(text: str, filename: str) -> Scenario:
 
     robot = _parse_robot(rd, top["robot"], walkable)
     people = _parse_people(rd, top["people"], walkable, duration)
+    if not any(p.group == COMPANION for p in people):
+        raise rd.error(top["people"], "people", f"nobody is in the '{COMPANION}' group: the robot has no one to "
+                       f"accompany (give at least one person 'group: {COMPANION}')")
+    for i, p in enumerate(people):
+        gap = math.hypot(robot.start[0] - p.start[0], robot.start[1] - p.start[1])
+        if gap < MIN_START_GAP_M:
+            raise rd.error(top["robot"], "robot.start", f"({robot.start[0]:g}, {robot.start[1]:g}) is {gap:.2f} m from "
+                           f"the start of people[{i}] (id {p.id}); the robot must start at least "
+                           f"{MIN_START_GAP_M:g} m from every person")
     ids = {p.id for p in people}
     events = _parse_events(rd, top.get("events"), ids, duration)
     randomize = _parse_randomize(rd, top.get("randomize"))
@@ -322,8 +361,9 @@ def _parse_people(rd: _Reader, node: yaml.Node, inside, duration: float) -> tupl
         start = rd.vector(m["start"], f"{f}.start", 2)
         inside(m["start"], f"{f}.start", start)
         speed = rd.number(m["speed_mps"], f"{f}.speed_mps", positive=True)
-        if speed > 3.0:
-            raise rd.error(m["speed_mps"], f"{f}.speed_mps", f"{speed:g} m/s is not a walking speed (max 3)")
+        if speed > MAX_WALK_MPS:
+            raise rd.error(m["speed_mps"], f"{f}.speed_mps",
+                           f"{speed:g} m/s is not a walking speed (max {MAX_WALK_MPS:g})")
         path: list[Waypoint] = []
         for j, wnode in enumerate(rd.sequence(m["path"], f"{f}.path")):
             wf = f"{f}.path[{j}]"
@@ -337,6 +377,9 @@ def _parse_people(rd: _Reader, node: yaml.Node, inside, duration: float) -> tupl
                 inside(wm["to"], f"{wf}.to", xy)
                 wspeed = rd.number(wm["speed_mps"], f"{wf}.speed_mps", positive=True) if "speed_mps" in wm \
                     else None
+                if wspeed is not None and wspeed > MAX_WALK_MPS:
+                    raise rd.error(wm["speed_mps"], f"{wf}.speed_mps",
+                                   f"{wspeed:g} m/s is not a walking speed (max {MAX_WALK_MPS:g})")
                 wait = rd.number(wm["wait_s"], f"{wf}.wait_s", min_value=0.0) if "wait_s" in wm else 0.0
                 wp = Waypoint(xy[0], xy[1], wspeed, wait)
             path.append(wp)
@@ -441,9 +484,17 @@ def load_scenario(name_or_path: str) -> Scenario:
     """Load and validate a scenario by name (sim/scenarios/) or by path."""
     path = resolve_scenario(name_or_path)
     try:
-        text = path.read_text(encoding="utf-8")
+        with path.open("rb") as fh:  # bounded read: a device or a huge file is not read whole
+            data = fh.read(MAX_YAML_BYTES + 1)
     except OSError as exc:
-        raise UserError(f"cannot read scenario {path}: {exc.strerror}") from None
+        raise UserError(f"cannot read scenario {path}: {exc.strerror or exc}") from None
+    if len(data) > MAX_YAML_BYTES:
+        raise UserError(f"{path}: over the {MAX_YAML_BYTES} byte limit of a scenario file")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise UserError(f"{path}:{line}: not UTF-8 text ({exc.reason})") from None
     return parse_scenario(text, str(path))
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import py_trees
 from py_trees.ports import PortInformation
 
+from bt_companion.decisions import log_of
 from bt_companion.model import VelocityCommand
 from bt_companion.tree.context import Context
 from bt_companion.tree.skill import Param, Skill
@@ -30,8 +31,11 @@ class Stop(Skill):
         if context.io is None:
             raise RuntimeError(f"{self.name}: the run context has no robot io")
         self._io = context.io
+        self._decisions = log_of(context.services)
 
     def update(self) -> py_trees.common.Status:
+        if self.status == py_trees.common.Status.INVALID:  # a new activation, not the same stop going on
+            self._decisions.record(self.clock.now(), "stop", skill=self.name, reason=self.params.reason)
         command = VelocityCommand.zero()
         self._io.command(command)
         self._set_output("command", command)

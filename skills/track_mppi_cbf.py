@@ -18,6 +18,7 @@ from bt_companion.control.costmap import CostmapConfig, LocalCostmap, inflation_
 from bt_companion.control.gate import GateConfig, safety_config
 from bt_companion.control.motion import MotionLimits
 from bt_companion.control.mppi import MPPICBF, ControlResult, MPPIConfig, resolve_device
+from bt_companion.decisions import log_of
 from bt_companion.errors import ConfigError
 from bt_companion.model import Goal, RobotState, Track, VelocityCommand
 from bt_companion.settings import declared_settings
@@ -155,6 +156,8 @@ class TrackWithMPPICBF(Skill):
         if context.io is None:
             raise RuntimeError(f"{self.name}: the run context has no robot io")
         self._io = context.io
+        self._decisions = log_of(context.services)
+        self._last_stop: str | None = None
         config = self._config
         if not self.params.device:
             name = control_device(context.config)
@@ -234,6 +237,7 @@ class TrackWithMPPICBF(Skill):
         self._set_output("shield_active", result.shield_active)
         self._set_output("best_trajectory", result.trajectory)
         self._set_output("stop_reason", "")
+        self._last_stop = None
         self.feedback_message = (
             f"cmd ({result.command.vx:.2f}, {result.command.vy:.2f}, {result.command.wz:.2f})"
             f"{' shielded' if result.shield_active else ''}"
@@ -297,4 +301,8 @@ class TrackWithMPPICBF(Skill):
         self._set_output("stop_reason", reason)
         self.feedback_message = f"stopped: {reason}"
         self.logger.debug(f"{self.name}: stopped: {reason}")
+        kind = reason.split(":")[0].split(" (")[0]  # one line a reason, not one a tick while it stands
+        if kind != self._last_stop:
+            self._decisions.record(self.clock.now(), "stop", skill=self.name, reason=reason)
+            self._last_stop = kind
         return Status.FAILURE

@@ -231,3 +231,10 @@ def test_hostile_answers_are_rejections_not_crashes(text, reason):
     with pytest.raises(AnswerRejected) as info:
         extract_json(text)
     assert info.value.reason == reason
+
+
+def test_duplicate_keys_are_rejected_not_last_wins():
+    """Python's json keeps the last of two equal keys; an answer that says two things is refused."""
+    assert reason_of(parse_group, '{"reasoning": "r", "members": [1], "members": [2]}', {1, 2}, 0.0) == "duplicate_key"
+    assert reason_of(parse_cell, '```json\n{"reasoning": "r", "row": 1, "row": 2, "col": 1}\n```',
+                     SimpleGrid(3, 3)) == "duplicate_key"

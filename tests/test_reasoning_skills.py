@@ -361,11 +361,13 @@ def test_select_cell_answer_about_another_group_is_not_used(tmp_path):
         publish(scene_at(clock.now()), frozenset({1, 2, 3}))
         rt.tick_once()
         wait_for(lambda: service.channels["cell"].poll() is not None or service.channels["cell"].latest)
+        vlm.mode = "slow"  # the question about the new group is asked but not yet answered
         publish(scene_at(clock.now()), frozenset({1, 2}))  # member 3 left; no requery yet
         rt.tick_once()
         assert get("/cell_source") == "geometric (fallback: answer is about another group)"
         assert isinstance(get("/cell"), Cell)
     finally:
+        vlm.release.set()
         rt.shutdown()
 
 

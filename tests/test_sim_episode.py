@@ -73,9 +73,18 @@ def test_positions_under_drive_and_stop(write_yaml, tmp_path):
 
 
 def test_contact_with_a_person_is_a_collision(write_yaml):
+    # the metric itself: without the command gate (only tests can take it away) the robot drives on
+    path = tree(write_yaml, DRIVE_THEN_STOP.replace("until_s: 2.95", "until_s: 6.0"))
+    r = run_episode(scene(STANDING), path, 0, registry=sim_registry(), duration_s=6.0, gate=False)
+    assert r["collision"] is True and r["success"] is False and "person1" in r["collided_with"]
+    assert r["collisions_moving"] >= 1
+
+
+def test_the_command_gate_stops_the_same_drive_short_of_the_person(write_yaml):
     path = tree(write_yaml, DRIVE_THEN_STOP.replace("until_s: 2.95", "until_s: 6.0"))
     r = run_episode(scene(STANDING), path, 0, registry=sim_registry(), duration_s=6.0)
-    assert r["collision"] is True and r["success"] is False and "person1" in r["collided_with"]
+    assert r["collision"] is False and r["min_person_distance_m"] > 0.6
+    assert r["gate_interventions"] >= 1 and r["decision_counts"]["gate"] >= 1
 
 
 def test_lag_failure_fires_after_5s_beyond_2_5m_and_not_before(write_yaml):

@@ -20,7 +20,7 @@ duration_s: 10
 world: {bounds_m: {x: [-10, 20], y: [-8, 8]}}
 robot: {start: [0.0, 0.0, 0.3]}
 people:
-  - {id: 1, start: [3.0, 0.0], speed_mps: 1.0, path: [[3.0, 0.0]]}
+  - {id: 1, start: [3.0, 0.0], speed_mps: 1.0, path: [[3.0, 0.0]], group: companion}
   - {id: 2, start: [-2.0, 4.0], speed_mps: 1.0, path: [[-2.0, 4.0]]}
 obstacles:
   - {box: {center: [6, -4.0], size: [2, 1], yaw: 0.4}}

@@ -81,6 +81,24 @@ def test_semantic_errors(old, new, expect):
     assert expect in _error(GOOD.replace(old, new))
 
 
+@pytest.mark.parametrize(("old", "new", "expect"), [
+    # Nonsense that used to be accepted (issue 10): nobody to accompany, 1000 m/s, a robot on a person.
+    ("path: [[10, 0]], group: companion}", "path: [[10, 0]]}",
+     "bad.yaml:7: people: nobody is in the 'companion' group"),
+    ("{to: [12, 2], speed_mps: 0.8,", "{to: [12, 2], speed_mps: 1000,",
+     "bad.yaml:8: people[1].path[1].speed_mps: 1000 m/s is not a walking speed (max 3)"),
+    ("speed_mps: 1.1, path: [[10, 0]]", "speed_mps: 3.5, path: [[10, 0]]",
+     "bad.yaml:7: people[0].speed_mps: 3.5 m/s is not a walking speed"),
+    ("robot: {start: [0.0, -1.2, 0.0]}", "robot: {start: [1.2, 0.1, 0.0]}",
+     "bad.yaml:5: robot.start: (1.2, 0.1) is 0.22 m from the start of people[0] (id 1)"),
+    ("duration_s: 10", "duration_s: 7200", "duration_s: 7200 s is longer than 3600 s"),
+])
+def test_implausible_scenarios_refused_saying_where(old, new, expect):
+    assert old in GOOD
+    msg = _error(GOOD.replace(old, new))
+    assert msg.startswith("bad.yaml:") and expect in msg, msg
+
+
 def test_missing_key_and_bad_yaml():
     assert "missing required key 'people'" in _error(GOOD.split("people:")[0])
     assert _error("a: [1, 2\n").startswith("bad.yaml:")

@@ -238,7 +238,8 @@ def test_skill_with_openai_profile_from_config(server, monkeypatch, tmp_path):
     from bt_companion.tree.runtime import Runtime
 
     monkeypatch.setenv("TEST_VLM_KEY", KEY)
-    server.content = json.dumps({"reasoning": "1 and 2 walk with the robot", "members": [1, 2]})
+    # the tracks agree with the answer (1, 2 and 3 walk together): it steers as given
+    server.content = json.dumps({"reasoning": "1, 2 and 3 walk with the robot", "members": [1, 2, 3]})
     tree = tmp_path / "t.yaml"
     tree.write_text(
         "format: bt_companion/1\nmain: T\ntrees:\n  T:\n    root:\n      type: IdentifyGroup\n"
@@ -263,7 +264,7 @@ def test_skill_with_openai_profile_from_config(server, monkeypatch, tmp_path):
             assert time.monotonic() < deadline, bb.get("/source")
             time.sleep(0.02)
             rt.tick_once()
-        assert bb.get("/group").members == frozenset({1, 2})
+        assert bb.get("/group").members == frozenset({1, 2, 3})
         assert bb.get("/reasoner_stats")["calls"] == 1
         assert len(server.requests) == 1
     finally:

@@ -417,8 +417,9 @@ class GatedIO:
 
     ``read()`` is the backend's, and the gate observes the frame; ``command()`` sends the
     gated command; ``on_tick()`` (or ``post_tick``, a ``Runtime.post_tick`` hook) applies the
-    command timeout. When the tree has read no frame for ``max_data_age_s`` (a tree without
-    ReadSensors), ``command()`` reads one itself so the distance check never runs blind.
+    command timeout. When the tree has read no frame at this instant (a tree without
+    ReadSensors, or one that commands before it reads), ``command()`` reads one itself, so the
+    distance check never judges from an old picture.
     """
 
     def __init__(self, backend: RobotIO, gate: CommandGate, clock: Clock) -> None:
@@ -433,7 +434,7 @@ class GatedIO:
 
     def command(self, cmd: VelocityCommand) -> None:
         now = self.clock.now()
-        if self.gate.frame_age(now) > self.gate.config.max_data_age_s:
+        if self.gate.frame_age(now) > _EPS:  # the tree read nothing this instant: look for itself
             self.read()
         self.backend.command(self.gate.filter(cmd, now))
 

@@ -56,6 +56,8 @@ ENTRY_POINT_GROUP = "bt_companion.reasoners"
 
 #: Profile keys that belong to the worker, not to a backend (profiles.py reads them).
 WORKER_KEYS = ("backend", "deadline_s", "max_age_s", "period_s", "latency", "seed")
+#: No option takes an integer this large (and ``float()`` of a 400-digit one raises).
+MAX_INT = 2**63
 
 
 class _Required:
@@ -186,6 +188,8 @@ def expected(decl: DeclaredSetting) -> str:
 
 def _shown(value: Any) -> str:
     """A value for a message: numbers and booleans as they are, anything else by its type only."""
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= MAX_INT:
+        return "an integer out of range"
     if value is None or isinstance(value, (bool, int, float)):
         return repr(value)
     return f"a {type(value).__name__}"
@@ -196,6 +200,9 @@ def check_value(decl: DeclaredSetting, value: Any, where: str) -> Any:
     if value is None and decl.nullable:
         return None
     bad = ConfigError(f"{where}: {decl.name} must be {expected(decl)}, got {_shown(value)}")
+    if isinstance(value, int) and not isinstance(value, bool) and abs(value) >= MAX_INT:
+        # float() of it raises, and no option means it: say so rather than print 400 digits.
+        raise ConfigError(f"{where}: {decl.name} must be {expected(decl)}, got an integer out of range")
     base = decl.base_type
     converted: Any = value
     if base is float:

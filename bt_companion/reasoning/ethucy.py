@@ -50,14 +50,30 @@ class Obsmat:
 
 
 _MAX_INDEX = 2**31  # frames and person IDs are integers; beyond this a file is corrupt, not big
+#: The largest annotation file read (bytes); seq_eth's obsmat.txt, the largest of ETH/UCY, is 1.2 MB.
+MAX_FILE_BYTES = 64_000_000
+
+
+def _read_text(p: Path, what: str) -> str:
+    """The file as UTF-8 text (ASCII in practice); a read or decoding error names the file and line."""
+    try:
+        with p.open("rb") as fh:  # bounded: a device or a huge file is not read whole
+            data = fh.read(MAX_FILE_BYTES + 1)
+    except OSError as exc:
+        raise UserError(f"{p}: cannot read {what} file ({exc.strerror or exc})") from None
+    if len(data) > MAX_FILE_BYTES:
+        raise UserError(f"{p}: over the {MAX_FILE_BYTES} byte limit of a {what} file")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = data.count(b"\n", 0, exc.start) + 1
+        raise UserError(f"{p}:{line}: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+
 
 def read_obsmat(path: str | Path) -> Obsmat:
     """Parse ``obsmat.txt``; raise :class:`UserError` naming the file and line of any bad row."""
     p = Path(path)
-    try:
-        text = p.read_text()
-    except OSError as exc:
-        raise UserError(f"{p}: cannot read obsmat file ({exc.strerror or exc})") from exc
+    text = _read_text(p, "obsmat")
     rows: list[tuple[int, int, float, float, float, float]] = []
     for lineno, line in enumerate(text.splitlines(), start=1):
         fields = line.split()
@@ -129,10 +145,7 @@ def read_groups(path: str | Path, known_ids: set[int] | None = None) -> list[fro
     belong together.
     """
     p = Path(path)
-    try:
-        text = p.read_text()
-    except OSError as exc:
-        raise UserError(f"{p}: cannot read groups file ({exc.strerror or exc})") from exc
+    text = _read_text(p, "groups")
     parent: dict[int, int] = {}
 
     def find(a: int) -> int:

@@ -17,6 +17,7 @@ from typing import Any, ClassVar
 
 from bt_companion.errors import ConfigError
 from bt_companion.reasoning.backends import REQUIRED
+from bt_companion.reasoning.openai_backend import check_base_url, check_env_name
 from bt_companion.reasoning.vlm import TransportError, VlmOptions, VlmReasonerBackend, VlmRequest
 from bt_companion.settings import setting
 
@@ -28,10 +29,10 @@ class GeminiOptions(VlmOptions):
     model: str = setting(REQUIRED, "the Gemini model's name (e.g. gemini-2.5-flash-lite)")
     api_key_env: str = setting("GEMINI_API_KEY", "name of the environment variable that holds the key (never the key)")
     base_url: str | None = setting(None, "another API endpoint (a proxy); null: Google's")
-    timeout_s: float = setting(2.5, "per-request timeout (s)", above=0.0)
+    timeout_s: float = setting(2.5, "per-request timeout (s)", above=0.0, maximum=120.0)
     max_retries: int = setting(0, "retries of a failed request", minimum=0, maximum=1)
-    temperature: float = setting(0.0, "sampling temperature", minimum=0.0)
-    max_tokens: int = setting(1024, "longest answer (tokens)", minimum=1)
+    temperature: float = setting(0.0, "sampling temperature (the API's range)", minimum=0.0, maximum=2.0)
+    max_tokens: int = setting(1024, "longest answer (tokens)", minimum=1, maximum=1_000_000)
 
 
 class GeminiReasonerBackend(VlmReasonerBackend):
@@ -76,6 +77,9 @@ class GeminiBackend:
             raise ConfigError(f"gemini backend: timeout_s must be > 0, got {timeout_s}")
         if not api_key_env:
             raise ConfigError("gemini backend: 'api_key_env' must name the environment variable of the key")
+        check_env_name("gemini", api_key_env)
+        if base_url is not None:
+            check_base_url("gemini", base_url)
         key = os.environ.get(api_key_env)
         if not key:
             raise ConfigError(f"gemini backend: environment variable {api_key_env} (the API key) is not set")

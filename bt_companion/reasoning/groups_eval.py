@@ -57,11 +57,21 @@ def iter_windows(
     span = n_win * obs.frame_step
     first, last = int(obs.frames.min()), int(obs.frames.max())
     spf = obs.seconds_per_frame
+    step = n_stride * obs.frame_step
     start = first
-    # Rows are sorted by frame, so each window is a contiguous slice.
+    # Rows are sorted by frame, so each window is a contiguous slice. The loop visits only
+    # windows with someone in them: after an empty one it jumps to the first window (on the
+    # same grid of starts) that reaches the next annotated frame, so a gap in the frame
+    # numbers (a file that jumps from frame 2 to 2^31) costs nothing.
     while start <= last:
         lo = int(np.searchsorted(obs.frames, start, side="left"))
         hi = int(np.searchsorted(obs.frames, start + span, side="left"))
+        if hi == lo:
+            if lo >= len(obs.frames):
+                break
+            nxt = int(obs.frames[lo])  # the first frame at or after start, outside this window
+            start += max(1, -(-(nxt - span + 1 - start) // step)) * step
+            continue
         if hi > lo:
             end = start + span - obs.frame_step
             people = np.unique(obs.ids[lo:hi])
@@ -72,7 +82,7 @@ def iter_windows(
             else:
                 sel = np.arange(lo, hi)
             yield Window(start, end, _scene(obs, sel, end * spf))
-        start += n_stride * obs.frame_step
+        start += step
 
 
 def causal_velocity(hist: np.ndarray) -> np.ndarray:

@@ -13,8 +13,10 @@ from __future__ import annotations
 
 import base64
 import os
+import re
 from dataclasses import dataclass
 from typing import Any, ClassVar
+from urllib.parse import urlsplit
 
 from bt_companion.errors import ConfigError
 from bt_companion.reasoning.backends import REQUIRED
@@ -22,6 +24,33 @@ from bt_companion.reasoning.vlm import TransportError, VlmOptions, VlmReasonerBa
 from bt_companion.settings import setting
 
 RESPONSE_FORMATS = ("json_schema", "json_object", "none")
+_ENV_NAME = re.compile(r"^[A-Za-z_][A-Za-z0-9_]{0,127}$")
+
+
+def check_env_name(backend: str, name: str) -> None:
+    """An ``api_key_env`` must look like an environment variable's name.
+
+    Anything else is most likely the key itself pasted in the wrong place, so the message
+    never shows it.
+    """
+    if not _ENV_NAME.match(name):
+        raise ConfigError(f"{backend} backend: api_key_env must be the name of an environment variable "
+                          f"(letters, digits, _), got a str of {len(name)} characters (never put the key itself here)")
+
+
+def check_base_url(backend: str, url: str) -> None:
+    """``base_url`` must be an http(s) URL with a host and a valid port: checked here, not by the SDK's transport."""
+    try:
+        parts = urlsplit(url)
+        port_ok = parts.port is None or parts.port > 0  # .port raises ValueError on a bad port
+    except ValueError:
+        port_ok = False
+        parts = None
+    shown = url if len(url) <= 200 and url.isprintable() else f"a str of {len(url)} characters"
+    if parts is None or parts.scheme not in ("http", "https") or not parts.hostname or not port_ok \
+            or any(c.isspace() for c in url):
+        raise ConfigError(f"{backend} backend: base_url must be an http:// or https:// URL with a host "
+                          f"(e.g. http://127.0.0.1:8000/v1), got {shown!r}")
 
 
 @dataclass(frozen=True)
@@ -33,10 +62,10 @@ class OpenAIOptions(VlmOptions):
     api_key_env: str | None = setting(
         None, "name of the environment variable that holds the key (never the key); null: a local server"
     )
-    timeout_s: float = setting(2.5, "per-request timeout (s)", above=0.0)
+    timeout_s: float = setting(2.5, "per-request timeout (s)", above=0.0, maximum=120.0)
     max_retries: int = setting(1, "retries of a failed request", minimum=0, maximum=1)
-    temperature: float = setting(0.0, "sampling temperature", minimum=0.0)
-    max_tokens: int = setting(1024, "longest answer (tokens)", minimum=1)
+    temperature: float = setting(0.0, "sampling temperature (the API's range)", minimum=0.0, maximum=2.0)
+    max_tokens: int = setting(1024, "longest answer (tokens)", minimum=1, maximum=1_000_000)
     response_format: str = setting("json_schema", "how the answer's JSON is asked for", choices=RESPONSE_FORMATS)
 
 
@@ -86,7 +115,10 @@ class OpenAIBackend:
             raise ConfigError(
                 f"openai backend: response_format must be one of {list(RESPONSE_FORMATS)}, got {response_format!r}"
             )
+        if base_url is not None:
+            check_base_url("openai", base_url)
         if api_key_env:
+            check_env_name("openai", api_key_env)
             key = os.environ.get(api_key_env)
             if not key:
                 raise ConfigError(f"openai backend: environment variable {api_key_env} (the API key) is not set")

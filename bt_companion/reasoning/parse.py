@@ -27,6 +27,7 @@ REASONS = (
     "too_long",       # longer than MAX_ANSWER_CHARS: garbage, not an answer
     "not_json",       # neither a JSON object nor exactly one fenced JSON block
     "not_object",     # JSON, but not an object
+    "duplicate_key",  # a key given twice in one object: which one the model meant is unknown
     "missing_field",  # a required key is absent
     "unknown_field",  # a key the schema does not have
     "bad_type",       # a field of the wrong type (e.g. "3" for 3, 2.0 for 2)
@@ -110,6 +111,26 @@ class ParsedCell:
 MAX_ANSWER_CHARS = 20_000  # far beyond any honest answer; bounds the parser's work on garbage
 
 
+class _DuplicateKey(Exception):
+    def __init__(self, key: str) -> None:
+        super().__init__(key)
+        self.key = key
+
+
+def _unique_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
+    """``json.loads``' object hook: Python keeps the last of two equal keys silently; we refuse them."""
+    out: dict[str, Any] = {}
+    for key, value in pairs:
+        if key in out:
+            raise _DuplicateKey(key)
+        out[key] = value
+    return out
+
+
+def _loads(text: str) -> Any:
+    return json.loads(text, object_pairs_hook=_unique_keys)
+
+
 def extract_json(text: str | None) -> dict[str, Any]:
     """The JSON object in ``text``: the whole text, or the one fenced block it contains.
 
@@ -118,18 +139,24 @@ def extract_json(text: str | None) -> dict[str, Any]:
     """
     if text is None or not text.strip():
         raise AnswerRejected("empty", "the answer has no text")
+    if len(text) > 4 * MAX_ANSWER_CHARS:  # not even worth stripping
+        raise AnswerRejected("too_long", f"{len(text)} characters > {MAX_ANSWER_CHARS}")
     body = text.strip()
     if len(body) > MAX_ANSWER_CHARS:
         raise AnswerRejected("too_long", f"{len(body)} characters > {MAX_ANSWER_CHARS}")
     try:
-        data = json.loads(body)
+        data = _loads(body)
+    except _DuplicateKey as exc:
+        raise AnswerRejected("duplicate_key", f"key {_snippet(exc.key, 40)} appears twice in one object") from None
     except json.JSONDecodeError:
         blocks = _FENCE.findall(body)
         if len(blocks) != 1:
             what = "no JSON object and no fenced block" if not blocks else f"{len(blocks)} fenced blocks"
             raise AnswerRejected("not_json", f"{what} in {_snippet(body)}") from None
         try:
-            data = json.loads(blocks[0])
+            data = _loads(blocks[0])
+        except _DuplicateKey as exc:
+            raise AnswerRejected("duplicate_key", f"key {_snippet(exc.key, 40)} appears twice in one object") from None
         except json.JSONDecodeError as exc:
             raise AnswerRejected("not_json", f"fenced block is not JSON ({exc.msg}) in {_snippet(body)}") from None
         except (RecursionError, ValueError) as exc:  # absurd nesting, integers over Python's digit limit

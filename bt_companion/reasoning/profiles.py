@@ -59,6 +59,11 @@ PAPER_LATENCY_S = {
     "qwen2.5-vl-7b": 0.7,
 }
 PAPER_LATENCY_CV = 0.25
+#: Seconds a latency model, a deadline, an answer's age or a re-ask period may be at most: more
+#: is a typo (an hour per VLM answer), and unbounded values overflow (3 x 1e308 is inf).
+MAX_SECONDS = 3600.0
+#: A profile's ``seed`` seeds numpy's generator: a non-negative integer below 2**63.
+MAX_SEED = 2**63 - 1
 
 # The profile keys of the worker; every other key is one of the backend's declared options.
 _WORKER_KEYS = WORKER_KEYS
@@ -102,8 +107,10 @@ class LatencyModel:
         """Build from a profile's ``latency:`` value; ConfigError names ``where``."""
 
         def num(key: str, v: Any, positive: bool = False) -> float:
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-                raise ConfigError(f"{where}: latency {key} must be a number >= 0, got {v!r}")
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or (isinstance(v, int) and abs(v) > MAX_SECONDS) \
+                    or not math.isfinite(v) or not 0 <= v <= MAX_SECONDS:
+                raise ConfigError(f"{where}: latency {key} must be a number of seconds in 0..{MAX_SECONDS:g}, "
+                                  f"got {_number(v)}")
             if positive and v <= 0:
                 raise ConfigError(f"{where}: latency {key} must be > 0, got {v!r}")
             return float(v)
@@ -111,15 +118,18 @@ class LatencyModel:
         if isinstance(value, (int, float)) and not isinstance(value, bool):
             return cls(dist="fixed", mean_s=num("seconds", value))
         if not isinstance(value, Mapping):
-            raise ConfigError(f"{where}: latency must be seconds or a mapping, got {value!r}")
+            raise ConfigError(f"{where}: latency must be seconds or a mapping, got {type(value).__name__}")
         value = dict(value)
+        if not all(isinstance(k, str) for k in value):
+            raise ConfigError(f"{where}: latency keys must be strings, got {sorted(map(str, value))}")
         if "paper" in value:
             if set(value) != {"paper"}:
                 raise ConfigError(f"{where}: latency 'paper' takes no other keys, got {sorted(value)}")
-            model = str(value["paper"]).lower()
+            model = value["paper"].lower() if isinstance(value["paper"], str) else None
             if model not in PAPER_LATENCY_S:
                 known = sorted(PAPER_LATENCY_S)
-                raise ConfigError(f"{where}: latency paper model must be one of {known}, got {model!r}")
+                shown = repr(model) if model is not None and len(model) <= 40 else f"a {type(value['paper']).__name__}"
+                raise ConfigError(f"{where}: latency paper model must be one of {known}, got {shown}")
             mean = PAPER_LATENCY_S[model]
             return cls(dist="lognormal", mean_s=mean, std_s=PAPER_LATENCY_CV * mean)
         if "fixed_s" in value:
@@ -132,9 +142,9 @@ class LatencyModel:
             "lognormal": {"dist", "mean_s", "std_s", "min_s"},
             "uniform": {"dist", "low_s", "high_s", "min_s"},
         }
-        if dist not in allowed:
+        if not isinstance(dist, str) or dist not in allowed:
             raise ConfigError(
-                f"{where}: latency needs fixed_s, paper, or dist one of {sorted(allowed)}; got {value!r}"
+                f"{where}: latency needs fixed_s, paper, or dist one of {sorted(allowed)}; got keys {sorted(value)}"
             )
         unknown = set(value) - allowed[dist]
         if unknown:
@@ -150,7 +160,11 @@ class LatencyModel:
                 raise ConfigError(f"{where}: latency uniform needs low_s <= high_s, got {low} > {high}")
             return cls(dist="uniform", low_s=low, high_s=high, min_s=min_s)
         mean = num("mean_s", value["mean_s"], positive=dist == "lognormal")
-        return cls(dist=dist, mean_s=mean, std_s=num("std_s", value["std_s"]), min_s=min_s)
+        std = num("std_s", value["std_s"])
+        if dist == "lognormal" and std > 100.0 * mean:
+            # sample() takes log(1 + (std/mean)^2): a tiny mean with a large std overflows it.
+            raise ConfigError(f"{where}: latency lognormal needs std_s <= 100 * mean_s, got {std:g} and {mean:g}")
+        return cls(dist=dist, mean_s=mean, std_s=std, min_s=min_s)
 
 
 @dataclass(frozen=True)
@@ -173,10 +187,18 @@ class ReasonerProfile:
         return get_backend(self.backend, f"config reasoners.{self.name}").inline
 
 
+def _number(v: Any) -> str:
+    """A value for a message: a number as it is (a huge integer by its size), anything else by its type."""
+    if isinstance(v, int) and not isinstance(v, bool) and abs(v) >= 2**63:
+        return "an integer out of range"
+    return repr(v) if v is None or isinstance(v, (bool, int, float)) else f"a {type(v).__name__}"
+
+
 def _positive(profile: Mapping[str, Any], key: str, default: float, where: str) -> float:
     v = profile.get(key, default)
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
-        raise ConfigError(f"{where}: {key} must be a number > 0, got {v!r}")
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or (isinstance(v, int) and abs(v) > MAX_SECONDS) \
+            or not math.isfinite(v) or not 0 < v <= MAX_SECONDS:
+        raise ConfigError(f"{where}: {key} must be a number of seconds > 0 and <= {MAX_SECONDS:g}, got {_number(v)}")
     return float(v)
 
 
@@ -220,10 +242,11 @@ def resolve_profile(config: Mapping[str, Any] | None, name: str) -> ReasonerProf
     default_deadline = spec.default_deadline_s(declared)
     if latency is not None:
         # Leave room above the modelled mean, or every modelled answer would be "late".
-        default_deadline = max(default_deadline, 3.0 * latency.mean + 0.5)
+        default_deadline = min(MAX_SECONDS, max(default_deadline, 3.0 * latency.mean + 0.5))
     seed = profile.get("seed", 0)
-    if not isinstance(seed, int) or isinstance(seed, bool):
-        raise ConfigError(f"{where}: seed must be an integer, got {seed!r}")
+    if not isinstance(seed, int) or isinstance(seed, bool) or not 0 <= seed <= MAX_SEED:
+        # numpy's generator takes no negative seed: -1 would fail when the worker is made, not here
+        raise ConfigError(f"{where}: seed must be an integer in 0..2**63-1, got {_number(seed)}")
     return ReasonerProfile(
         name=name,
         backend=spec.name,
@@ -244,7 +267,14 @@ def build_reasoner(profile: ReasonerProfile) -> Any:
     """
     where = f"config reasoners.{profile.name}"
     spec = get_backend(profile.backend, where)
-    return spec.build(spec.options(profile.options, where, also_allowed=_WORKER_KEYS), profile)
+    options = spec.options(profile.options, where, also_allowed=_WORKER_KEYS)
+    try:
+        return spec.build(options, profile)
+    except ConfigError as exc:  # a backend's own check (a missing key, a bad URL): say which profile
+        message = str(exc)
+        if message.startswith(where):
+            raise
+        raise ConfigError(f"{where}: {message}") from None
 
 
 def fallback_profile() -> ReasonerProfile:

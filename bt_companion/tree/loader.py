@@ -35,6 +35,13 @@ _KEY_RE = re.compile(r"^\{(=|/?[A-Za-z_][A-Za-z0-9_]*(?:/[A-Za-z_][A-Za-z0-9_]*)
 _FILE_KEYS = ("format", "main", "imports", "trees", "description")
 _TREE_KEYS = ("root", "description")
 _COMMON_NODE_KEYS = ("type", "name", "description")
+#: How deep SubTree references and imports may chain (each level is a recursion of the loader).
+MAX_SUBTREE_DEPTH = 32
+MAX_IMPORT_DEPTH = 32
+#: Nodes one tree may build (subtrees counted where used): the shipped trees have about 15, and
+#: every skill is constructed at load time (milliseconds each), so a tree of thousands would
+#: take seconds to refuse or accept.
+MAX_NODES = 256
 
 
 class TreeLoadError(UserError):
@@ -44,6 +51,7 @@ class TreeLoadError(UserError):
         self.file = Path(file)
         self.line = line
         self.node_path = node_path
+        message = " ".join(str(message).split())  # one line, whatever a skill's exception said
         self.message = message
         where = f"{self.file.name}:{line}" if line else self.file.name
         super().__init__(f"{where} {node_path}: {message}" if node_path else f"{where}: {message}")
@@ -145,11 +153,20 @@ class TreeLoader:
     # ---------------------------------------------------------------- files & imports
     def _read_file(self, path: Path, chain: tuple[Path, ...], trees: dict[str, TreeDef],
                    files: list[Path], import_line: int, importer: Path | None) -> YamlMap:
-        resolved = path.resolve()
+        try:
+            resolved = path.resolve()
+            is_file = path.is_file()
+        except (OSError, ValueError, RuntimeError) as exc:  # a name too long, a symlink loop
+            why = getattr(exc, "strerror", None) or exc
+            raise TreeLoadError(importer or path, import_line, "",
+                                f"cannot open imported file '{path}': {why}") from None
+        if len(chain) >= MAX_IMPORT_DEPTH:
+            raise TreeLoadError(importer or path, import_line, "",
+                                f"imports nested deeper than {MAX_IMPORT_DEPTH} files")
         if resolved in chain:
             cycle = " -> ".join(p.name for p in (*chain, resolved))
             raise TreeLoadError(importer or path, import_line, "", f"import cycle: {cycle}")
-        if not path.is_file():
+        if not is_file:
             raise TreeLoadError(importer or path, import_line, "", f"imported file '{path}' does not exist")
         try:
             doc = load_yaml(path)
@@ -160,7 +177,8 @@ class TreeLoader:
                                 "a tree file must be a mapping with 'format' and 'trees'")
         for key in doc:
             if key not in _FILE_KEYS:
-                raise TreeLoadError(path, line_of(doc, key), "", f"unknown key '{key}'{did_you_mean(key, _FILE_KEYS)}")
+                raise TreeLoadError(path, line_of(doc, key), "",
+                                    f"unknown key '{key}'{did_you_mean(str(key), _FILE_KEYS)}")
         if doc.get("format") != FORMAT:
             raise TreeLoadError(path, line_of(doc, "format", doc.line), "",
                                 f"'format' must be '{FORMAT}', got {doc.get('format')!r}")
@@ -169,6 +187,10 @@ class TreeLoader:
         imports = doc.get("imports", [])
         if not isinstance(imports, list) or not all(isinstance(i, str) for i in imports):
             raise TreeLoadError(path, line_of(doc, "imports"), "", "'imports' must be a list of file names")
+        for i, name in enumerate(imports):
+            if not name.strip() or "\0" in name:
+                raise TreeLoadError(path, line_of(imports, i, line_of(doc, "imports")), "",
+                                    f"imports[{i}] must be a file name, got {name!r}")
         for i, name in enumerate(imports):
             self._read_file(path.parent / name, (*chain, resolved), trees, files,
                             line_of(imports, i, line_of(doc, "imports")), path)
@@ -184,7 +206,7 @@ class TreeLoader:
             for key in body:
                 if key not in _TREE_KEYS:
                     raise TreeLoadError(path, line_of(body, key), name,
-                                        f"unknown key '{key}'{did_you_mean(key, _TREE_KEYS)}")
+                                        f"unknown key '{key}'{did_you_mean(str(key), _TREE_KEYS)}")
             if "root" not in body:
                 raise TreeLoadError(path, line, name, "tree has no 'root'")
             if name in trees and trees[name].file.resolve() != resolved:
@@ -202,6 +224,9 @@ class TreeLoader:
         files: list[Path] = []
         doc = self._read_file(path, (), trees, files, 0, None)
         main = tree if tree is not None else doc.get("main")
+        if main is not None and not isinstance(main, str):
+            raise TreeLoadError(path, line_of(doc, "main", doc.line), "",
+                                f"'main' must be the name of a tree, got {type(main).__name__} {main!r}")
         if main is None:
             local = [n for n, d in trees.items() if d.file == path]
             if len(local) != 1:
@@ -216,6 +241,7 @@ class TreeLoader:
         self._literals: dict[str, Any] = {}
         self._namespaces_used: set[str] = set()
         self._literal_ids = itertools.count()
+        self._n_nodes = 0
         scope = _Scope(trees[main], namespace, {}, (main,))
         root = self._build(trees[main].root, scope, [], line_of(trees[main].root, default=trees[main].line))
         self._check_key_types()
@@ -232,6 +258,9 @@ class TreeLoader:
         if not isinstance(raw, YamlMap):
             raise self._err(scope, line, parents, f"a node must be a mapping with 'type', got {raw!r}")
         line = raw.line
+        self._n_nodes += 1
+        if self._n_nodes > MAX_NODES:
+            raise self._err(scope, line, parents, f"the tree has more than {MAX_NODES} nodes")
         type_id = raw.get("type")
         if not isinstance(type_id, str):
             raise self._err(scope, line, parents, "node has no 'type'")
@@ -366,6 +395,8 @@ class TreeLoader:
         if not isinstance(name, str) or name not in self._trees:
             raise self._err(scope, line_of(raw, "tree", raw.line), here,
                             f"SubTree refers to unknown tree {name!r}{did_you_mean(str(name), list(self._trees))}")
+        if len(scope.subtree_stack) > MAX_SUBTREE_DEPTH:
+            raise self._err(scope, line_of(raw, "tree"), here, f"subtrees nested deeper than {MAX_SUBTREE_DEPTH}")
         if name in scope.subtree_stack:
             cycle = " -> ".join((*scope.subtree_stack, name))
             raise self._err(scope, line_of(raw, "tree"), here, f"subtree cycle: {cycle}")

@@ -92,6 +92,8 @@ class Param:
             if self.nullable:
                 return None
             raise ParamError(f"parameter '{name}' may not be null (expected {self.type.__name__})")
+        if _out_of_range(value):
+            raise ParamError(f"parameter '{name}' is out of range, got an integer of about {_digits(value)} digits")
         converted = _convert_literal(value, self.type)
         if converted is _NO_CONVERSION:
             raise ParamError(
@@ -121,6 +123,18 @@ class Param:
 
 _PARAM_TYPES = (bool, int, float, str, list, dict)
 _NO_CONVERSION: Any = object()
+#: Integers beyond this are no parameter's value (and do not fit a float: ``float(10**400)`` raises).
+_MAX_INT = 2**63
+
+
+def _out_of_range(value: Any) -> bool:
+    """An integer literal too large for any parameter or port (YAML reads 400-digit integers)."""
+    return isinstance(value, int) and not isinstance(value, bool) and abs(value) >= _MAX_INT
+
+
+def _digits(value: int) -> int:
+    """Decimal digits of a huge integer without ``str()`` (which refuses over 4300 digits)."""
+    return int(value.bit_length() * math.log10(2)) + 1
 
 
 def convert_params(declared: dict[str, Param], given: dict[str, Any]) -> dict[str, Any]:
@@ -204,6 +218,8 @@ def _convert_literal(value: Any, target: Any) -> Any:
         return value
     if target is bool:
         return value if isinstance(value, bool) else _NO_CONVERSION
+    if _out_of_range(value):
+        return _NO_CONVERSION
     if target is int:
         return value if isinstance(value, int) and not isinstance(value, bool) else _NO_CONVERSION
     if target is float:
@@ -226,6 +242,8 @@ def convert_port_literal(value: Any, target: Any) -> Any:
     converted = _convert_literal(value, target)
     if converted is _NO_CONVERSION:
         name = getattr(target, "__name__", str(target))
+        if _out_of_range(value):
+            raise ValueError(f"expects {name}, got an integer of about {_digits(value)} digits")
         raise ValueError(f"expects {name}, got {type(value).__name__} {value!r}")
     return converted
 
