@@ -218,8 +218,9 @@ def run_episode(
         context.services[DECISIONS_KEY] = log
         runtime = Runtime(tree=loaded, context=context, rate_hz=rate_hz)
         if gated is not None:
+            gated.decisions = log  # every intervention is a 'gate' line
             runtime.post_tick.append(gated.post_tick)  # the command timeout
-        seen: dict[str, Any] = {"stats": None, "group_ever": False, "gate_seen": 0, "ticks": 0, "vlm_ticks": 0}
+        seen: dict[str, Any] = {"stats": None, "group_ever": False, "ticks": 0, "vlm_ticks": 0}
 
         def after_tick(rt: Runtime) -> None:
             group = rt.blackboard_get(GROUP_KEY)
@@ -239,13 +240,6 @@ def run_episode(
                 sim.faults.end_tick()
             seen["ticks"] += 1
             seen["vlm_ticks"] += int(_vlm_steered(rt.blackboard_get(GOAL_KEY)))
-            if gated is not None:  # the gate's interventions since the last tick, into the log
-                total = gated.gate.intervention_count
-                new = total - seen["gate_seen"]
-                for event in list(gated.gate.events)[-new:] if new > 0 else ():
-                    entry = event.as_log()
-                    log.record(float(entry.pop("t")), str(entry.pop("kind")), **entry)
-                seen["gate_seen"] = total
 
         runtime.post_tick.append(after_tick)
         wall0 = time.perf_counter()

@@ -20,6 +20,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from bt_companion.decisions import read_decisions
+
 rclpy = pytest.importorskip("rclpy")
 from diagnostic_msgs.msg import DiagnosticArray  # noqa: E402
 from geometry_msgs.msg import Twist  # noqa: E402
@@ -75,12 +77,14 @@ def _is_zero(t: Twist) -> bool:
     return t.linear.x == 0.0 and t.linear.y == 0.0 and t.angular.z == 0.0
 
 
-def test_node_follows_a_person_over_dds_and_stops_on_stale_data(write_yaml):
+def test_node_follows_a_person_over_dds_and_stops_on_stale_data(write_yaml, tmp_path):
     tree = write_yaml("node_tree.yaml", TREE)
+    log = tmp_path / "ros_decisions.jsonl"
     domain = str(100 + os.getpid() % 100)
     env = {**os.environ, "ROS_DOMAIN_ID": domain, "ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST"}
     proc = subprocess.Popen([str(BIN / "companion"), "--duration-s", str(NODE_DURATION_S), "--ros-args",
-                             "-p", f"tree:={tree}", "-p", "rate_hz:=10.0"], env=env, stdout=subprocess.PIPE,
+                             "-p", f"tree:={tree}", "-p", "rate_hz:=10.0", "-p", f"decisions:={log}"],
+                            env=env, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)
     os.environ["ROS_DOMAIN_ID"] = domain
     context = rclpy.context.Context()
@@ -154,6 +158,11 @@ def test_node_follows_a_person_over_dds_and_stops_on_stale_data(write_yaml):
             proc.wait()
     out = proc.stdout.read()
     assert proc.returncode == 0 and "Traceback" not in out, out
+    # the ROS run kept its decision log: the header, and the stop when the clouds went stale
+    entries = read_decisions(log)
+    assert entries[0]["kind"] == "episode" and entries[0]["ros"] is True
+    assert any(e["kind"] == "stop" for e in entries) or any(e["kind"] == "gate" and e["rule"] == "stale"
+                                                            for e in entries)
 
 
 @pytest.mark.parametrize(("param", "expected"), [

@@ -29,6 +29,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="rays per LiDAR scan (default 20000)")
     parser.add_argument("--rate-hz", type=float, default=10.0, help="tree tick rate in sim time (default 10)")
     parser.add_argument("--config", metavar="FILE", help="run configuration YAML (e.g. reasoner profiles)")
+    parser.add_argument("--decisions", metavar="FILE",
+                        help="write the decision log here (default: DIR/decisions.jsonl with --record)")
     parser.add_argument("--faults", metavar="FILE",
                         help="inject the faults of a bt_companion.faults/1 file (bt-companion faults --list)")
     parser.set_defaults(func=run)
@@ -46,7 +48,7 @@ def run(args: argparse.Namespace) -> int:
     faults = load_faults(args.faults) if args.faults else None  # checked before anything runs
     result = run_episode(args.scenario, args.tree, args.seed, args.perception, rate_hz=args.rate_hz,
                          lidar=LidarConfig(points=args.lidar_points), config=load_run_config(args.config),
-                         record_dir=args.record, faults=faults)
+                         record_dir=args.record, faults=faults, decisions=args.decisions)
     if args.json:
         print(json.dumps(result))
     else:

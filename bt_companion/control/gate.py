@@ -45,6 +45,7 @@ from typing import Any
 import numpy as np
 
 from bt_companion.clock import Clock
+from bt_companion.decisions import DecisionLog, NullDecisionLog
 from bt_companion.errors import ConfigError, did_you_mean
 from bt_companion.io import RobotIO, SensorFrame, sensor_pose_in_odom
 from bt_companion.model import VelocityCommand
@@ -426,6 +427,16 @@ class GatedIO:
         self.backend = backend
         self.gate = gate
         self.clock = clock
+        self.decisions: DecisionLog = NullDecisionLog()  # where every intervention is written
+        self._logged = 0
+
+    def _log_new_events(self) -> None:
+        """Write the gate's interventions since the last call to the decision log."""
+        total = self.gate.intervention_count
+        new, self._logged = total - self._logged, total
+        for event in list(self.gate.events)[-new:] if new > 0 else ():
+            entry = event.as_log()
+            self.decisions.record(float(entry.pop("t")), str(entry.pop("kind")), **entry)
 
     def read(self) -> SensorFrame:
         frame = self.backend.read()
@@ -437,12 +448,14 @@ class GatedIO:
         if self.gate.frame_age(now) > _EPS:  # the tree read nothing this instant: look for itself
             self.read()
         self.backend.command(self.gate.filter(cmd, now))
+        self._log_new_events()
 
     def on_tick(self, now: float | None = None) -> None:
         """After every tick (and on a front end's timer): send zero when the command timed out."""
         zero = self.gate.on_tick(self.clock.now() if now is None else now)
         if zero is not None:
             self.backend.command(zero)
+        self._log_new_events()
 
     def post_tick(self, runtime: object) -> None:
         """``Runtime.post_tick`` hook: ``runtime.post_tick.append(gated.post_tick)``."""

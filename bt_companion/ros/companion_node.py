@@ -12,6 +12,7 @@ Parameters (``--ros-args -p name:=value``):
   config       YAML run config with a ``reasoners:`` mapping (default: none -> offline)
   reasoner     profile that ``vlm`` resolves to               (default: from config)
   rate_hz      tick rate                                      (default: 10.0)
+  decisions    decision log (JSONL) path     (default: $ROS_LOG_DIR or ~/.ros/log, bt_companion/decisions.jsonl)
   sensor_x/y/z/yaw   LiDAR mount on the base                  (default: 0, 0, 0.4, 0)
 Topics: subscribes ``points`` (sensor_msgs/PointCloud2), ``odom`` (nav_msgs/Odometry);
 publishes ``cmd_vel`` (geometry_msgs/Twist), ``/diagnostics``.
@@ -31,6 +32,14 @@ from bt_companion.io import SensorExtrinsic, SensorFrame
 from bt_companion.model import RobotState, VelocityCommand
 
 USAGE = __doc__
+
+
+def default_decisions_path() -> str:
+    """Where a run writes its decision log by default: beside ROS's own logs."""
+    import os
+
+    root = os.environ.get("ROS_LOG_DIR") or os.path.join(os.path.expanduser("~"), ".ros", "log")
+    return os.path.join(root, "bt_companion", "decisions.jsonl")
 
 
 class RosRobotIO:
@@ -170,6 +179,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     from bt_companion.config import load_run_config
     from bt_companion.control.gate import gate_io
+    from bt_companion.decisions import SERVICE_KEY as DECISIONS_KEY
+    from bt_companion.decisions import DecisionLog
     from bt_companion.errors import UserError
     from bt_companion.tree import Context, Runtime, load_tree
 
@@ -183,6 +194,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             "config": node.declare_parameter("config", "").value,
             "reasoner": node.declare_parameter("reasoner", "").value,
             "rate_hz": float(node.declare_parameter("rate_hz", 10.0).value),
+            "decisions": node.declare_parameter("decisions", "").value,
         }
         extrinsic = SensorExtrinsic(*(float(node.declare_parameter(f"sensor_{k}", d).value)
                                       for k, d in (("x", 0.0), ("y", 0.0), ("z", 0.4), ("yaw", 0.0))))
@@ -194,7 +206,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         # every command passes the gate (limits from the run config's safety:, never the tree);
         # the timer applies its command timeout even while the tree is not commanding
         io = gate_io(RosRobotIO(node, extrinsic), config, clock)
-        runtime = Runtime(tree=tree, context=Context(io=io, clock=clock, config=config), rate_hz=params["rate_hz"])
+        decisions = DecisionLog(str(params["decisions"]) or default_decisions_path())
+        decisions.record(clock.now(), "episode", ros=True, tree=str(params["tree"]), config=params["config"],
+                         rate_hz=params["rate_hz"])
+        io.decisions = decisions
+        context = Context(io=io, clock=clock, config=config)
+        context.services[DECISIONS_KEY] = decisions
+        runtime = Runtime(tree=tree, context=context, rate_hz=params["rate_hz"])
         runtime.post_tick.append(io.post_tick)
         node.create_timer(min(0.05, io.gate.config.command_timeout_s / 4), io.on_tick)
         diagnostics = node.create_publisher(DiagnosticArray, "/diagnostics", 1)
@@ -223,6 +241,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             runtime.run(duration_s=args.duration_s)
         finally:
             io.stop()
+            decisions.close()
     except UserError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
