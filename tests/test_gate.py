@@ -143,11 +143,37 @@ def test_odometry_that_stops_coming_is_stale_after_max_data_age():
     out = []
     for k in range(20):
         now = 0.1 * k
-        g.observe(frame(now, odom_t=min(now, 0.5)))  # the last odometry is from 0.5 s
+        g.observe(frame(now, odom_t=min(now, 0.5), x=0.5 * min(now, 0.5)))  # the last odometry is from 0.5 s
         out.append((now, g.filter(cmd(0.5), now)))
         g.on_tick(now)
     assert all(not c.is_zero() for t, c in out if t <= 1.0 + 1e-9)
     assert all(c.is_zero() for t, c in out if t > 1.0 + 1e-9)
+
+
+def test_a_pose_that_never_changes_while_driving_is_frozen_odometry_even_with_fresh_stamps():
+    """odom_freeze without future stamps: fresh stamps, the same pose; the robot is told to drive."""
+    g = CommandGate(GateConfig(**NO_ACCEL))
+    sent = []
+    for k in range(40):
+        now = 0.1 * k
+        frozen = 1.0 <= now < 3.0
+        x = 0.5 if frozen else 0.5 * now
+        g.observe(frame(now, x=x))
+        sent.append((now, g.filter(cmd(0.5), now)))
+        g.on_tick(now)
+    assert all(not c.is_zero() for t, c in sent if t < 1.0 + 0.5)  # within max_data_age of the freeze
+    assert all(c.is_zero() for t, c in sent if 1.0 + 0.6 < t < 3.0)  # then stopped, and held while frozen
+    assert "odometry frozen" in next(e.detail for e in g.events if e.kind == "stale")
+    assert all(not c.is_zero() for t, c in sent if t >= 3.05)  # the pose moves again: released
+
+
+def test_a_robot_at_rest_may_start():
+    g = CommandGate(GateConfig(**NO_ACCEL))
+    for k in range(10):  # standing still, no command: nothing is frozen
+        g.observe(frame(0.1 * k))
+        g.on_tick(0.1 * k)
+    g.observe(frame(1.0))
+    assert g.filter(cmd(0.5), 1.0).vx == pytest.approx(0.5)
 
 
 # -- proximity -----------------------------------------------------------------------------------

@@ -192,6 +192,9 @@ class _Scene:
     read_at: float
 
 
+MOVING_CMD = 0.05  # a command this fast (m/s, rad/s) must move the pose: the frozen-odometry check
+
+
 class CommandGate:
     """The rules of the module docstring over a stream of frames (``observe``) and commands (``filter``)."""
 
@@ -204,6 +207,11 @@ class CommandGate:
         self.last_sent = VelocityCommand.zero()
         self.last_sent_t: float | None = None
         self._scene: _Scene | None = None
+        # frozen odometry: stamps keep coming but the pose never changes while the robot is told to move
+        self._pose: tuple[float, float, float] | None = None
+        self._pose_t = -math.inf
+        self._moving_since: float | None = None
+        self._frozen_pose: tuple[float, float, float] | None = None
         self._scan_key: tuple[int, float | None] | None = None
         # (read time, odom points (K, 2), stop radius of each) of the frames within memory_s
         self._memory: deque[tuple[float, np.ndarray, np.ndarray]] = deque(maxlen=64)
@@ -223,6 +231,9 @@ class CommandGate:
         cfg = self.config
         t = frame.t if now is None else now
         self._scene = _Scene(frame=frame, read_at=t)
+        pose = (frame.robot.x, frame.robot.y, frame.robot.yaw)
+        if pose != self._pose:
+            self._pose, self._pose_t = pose, t
         if frame.points is not None:
             key = (id(frame.points), frame.points_t)
             if key != self._scan_key:
@@ -281,6 +292,11 @@ class CommandGate:
         out = cmd
         if not _finite(out):
             out = self._event(now, "non_finite", out, VelocityCommand.zero(), "a component is NaN or infinite")
+        moving = max(abs(self.last_sent.vx), abs(self.last_sent.vy), abs(self.last_sent.wz)) > MOVING_CMD
+        if not moving:
+            self._moving_since = None
+        elif self._moving_since is None:
+            self._moving_since = now
         stale = self._staleness(now)
         if stale:
             out = self._event(now, "stale", out, VelocityCommand.zero(), stale)
@@ -337,6 +353,26 @@ class CommandGate:
         robot = frame.robot
         if not all(math.isfinite(v) for v in (robot.x, robot.y, robot.yaw, robot.vx, robot.vy, robot.wz)):
             return "odometry is not finite"
+        return self._frozen(now)
+
+    def _frozen(self, now: float) -> str:
+        """The pose has not changed for ``max_data_age_s`` while the robot was told to move.
+
+        Fresh stamps on a frozen pose (a stuck odometry driver, blocked wheels) look like good
+        data; moving blind on them is what drives a robot into a person. Once seen, the gate
+        stays stopped until the pose changes again.
+        """
+        if self._frozen_pose is not None:
+            if self._pose == self._frozen_pose:
+                return "odometry frozen: the pose has not changed since the robot was stopped for it"
+            self._frozen_pose = None
+        if self._moving_since is None:
+            return ""
+        unchanged = now - max(self._pose_t, self._moving_since)
+        if unchanged > self.config.max_data_age_s:
+            self._frozen_pose = self._pose
+            return (f"odometry frozen: the pose has not changed for {unchanged:.2f} s while the robot was "
+                    f"commanded to move (limit {self.config.max_data_age_s:g} s)")
         return ""
 
     def _speed(self, now: float, cmd: VelocityCommand) -> VelocityCommand:
