@@ -9,6 +9,7 @@ import pytest
 
 from bt_companion.clock import ManualClock
 from bt_companion.control.gate import (
+    FROZEN_HOLD_S,
     KINDS,
     CommandGate,
     GateConfig,
@@ -151,20 +152,20 @@ def test_odometry_that_stops_coming_is_stale_after_max_data_age():
 
 
 def test_a_pose_that_never_changes_while_driving_is_frozen_odometry_even_with_fresh_stamps():
-    """odom_freeze without future stamps: fresh stamps, the same pose; the robot is told to drive."""
+    """odom_freeze without future stamps: fresh stamps, the same pose from 1.0 to 3.5 s; told to drive."""
     g = CommandGate(GateConfig(**NO_ACCEL))
-    sent = []
-    for k in range(40):
-        now = 0.1 * k
-        frozen = 1.0 <= now < 3.0
-        x = 0.5 if frozen else 0.5 * now
-        g.observe(frame(now, x=x))
-        sent.append((now, g.filter(cmd(0.5), now)))
+    moving = {}
+    for k in range(50):
+        now = round(0.1 * k, 1)
+        frozen = 1.0 <= now < 3.5
+        g.observe(frame(now, x=0.5 if frozen else 0.5 * now))
+        moving[now] = not g.filter(cmd(0.5), now).is_zero()
         g.on_tick(now)
-    assert all(not c.is_zero() for t, c in sent if t < 1.0 + 0.5)  # within max_data_age of the freeze
-    assert all(c.is_zero() for t, c in sent if 1.0 + 0.6 < t < 3.0)  # then stopped, and held while frozen
+    assert all(moving[t] for t in moving if t <= 1.5)  # within max_data_age of the freeze
+    assert not any(moving[t] for t in moving if 1.6 <= t < 1.6 + FROZEN_HOLD_S)  # stopped and held
     assert "odometry frozen" in next(e.detail for e in g.events if e.kind == "stale")
-    assert all(not c.is_zero() for t, c in sent if t >= 3.05)  # the pose moves again: released
+    assert moving[2.6] and not any(moving[t] for t in (3.3, 3.4))  # tries again; still frozen: stopped
+    assert all(moving[t] for t in moving if t >= 3.5)  # the pose moves again: released
 
 
 def test_a_robot_at_rest_may_start():

@@ -193,6 +193,7 @@ class _Scene:
 
 
 MOVING_CMD = 0.05  # a command this fast (m/s, rad/s) must move the pose: the frozen-odometry check
+FROZEN_HOLD_S = 1.0  # stopped this long for a frozen pose before the robot may try again
 
 
 class CommandGate:
@@ -212,6 +213,7 @@ class CommandGate:
         self._pose_t = -math.inf
         self._moving_since: float | None = None
         self._frozen_pose: tuple[float, float, float] | None = None
+        self._frozen_t = -math.inf
         self._scan_key: tuple[int, float | None] | None = None
         # (read time, odom points (K, 2), stop radius of each) of the frames within memory_s
         self._memory: deque[tuple[float, np.ndarray, np.ndarray]] = deque(maxlen=64)
@@ -360,17 +362,23 @@ class CommandGate:
 
         Fresh stamps on a frozen pose (a stuck odometry driver, blocked wheels) look like good
         data; moving blind on them is what drives a robot into a person. Once seen, the gate
-        stays stopped until the pose changes again.
+        stops the robot for ``FROZEN_HOLD_S``; then it may try again (at rest the pose cannot
+        show whether odometry works), and is stopped again after ``max_data_age_s`` if the pose
+        still does not move: while odometry stays frozen the robot only creeps.
         """
         if self._frozen_pose is not None:
-            if self._pose == self._frozen_pose:
+            if self._pose == self._frozen_pose and now - self._frozen_t < FROZEN_HOLD_S:
                 return "odometry frozen: the pose has not changed since the robot was stopped for it"
+            # the pose moved (released), or the hold is over: a standing robot's pose cannot move
+            # by itself, so it may try again, and is stopped again if the pose still does not move
             self._frozen_pose = None
+            self._moving_since = None
+            return ""
         if self._moving_since is None:
             return ""
         unchanged = now - max(self._pose_t, self._moving_since)
         if unchanged > self.config.max_data_age_s:
-            self._frozen_pose = self._pose
+            self._frozen_pose, self._frozen_t = self._pose, now
             return (f"odometry frozen: the pose has not changed for {unchanged:.2f} s while the robot was "
                     f"commanded to move (limit {self.config.max_data_age_s:g} s)")
         return ""
