@@ -44,6 +44,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import yaml
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -437,6 +438,7 @@ reasoners:
   slow: {backend: geometric, latency: {dist: uniform, low_s: 0.8, high_s: 1.6}}
   fixed: {backend: geometric, latency: {fixed_s: 1.0}, period_s: 2}
 control: {device: cpu}
+safety: {vx_max: 1.2, person_radius_m: 0.8, command_timeout_s: 0.4, max_data_age_s: 0.5}
 plugins: {}
 """
 
@@ -445,7 +447,8 @@ def _run_config_target() -> Target:
     from collections.abc import Mapping
 
     from bt_companion.clock import ManualClock
-    from bt_companion.config import load_run_config
+    from bt_companion.config import control_device, load_run_config
+    from bt_companion.control.gate import safety_config
     from bt_companion.errors import UserError
     from bt_companion.reasoning.profiles import resolve_profile
     from bt_companion.reasoning.service import ReasonerService
@@ -460,8 +463,8 @@ def _run_config_target() -> Target:
             profile = resolve_profile(config, name)
             if profile.backend != "transformers":  # building it loads a model: resolving is the parse
                 ReasonerService(profile, ManualClock())
-        # The one reader of 'control' (skills/track_mppi_cbf.py, on_setup), as it reads it.
-        str((config.get("control") or {}).get("device", "cpu"))
+        control_device(config)  # the readers of 'control' and 'safety', as the skills and the gate read them
+        safety_config(config)
         return config
 
     return Target(
@@ -568,12 +571,86 @@ def _vlm_target() -> Target:
     )
 
 
+def _faults_target() -> Target:
+    from bt_companion.errors import UserError
+    from bt_companion.sim.faults import load_faults
+
+    seeds: list[Sample] = [{"faults.yaml": _read(p)} for p in sorted((ROOT / "benchmarks" / "faults").glob("*.yaml"))]
+    return Target(
+        "faults", seeds, TEXT_MUTATORS, lambda folder: load_faults(folder / "faults.yaml"), (UserError,),
+        place=lambda exc: "faults.yaml" in str(exc),
+        cli=lambda folder: _cli(["faults", "--check", str(folder / "faults.yaml")]),
+    )
+
+
+def _ros_messages_target() -> Target:
+    """PointCloud2 and Odometry built from mutated field values (the wire's own types)."""
+    from bt_companion.ros.convert import MessageError, odometry_to_state, pointcloud2_to_xyz
+
+    cloud = {"height": 1, "width": 4, "point_step": 16, "row_step": 64, "is_bigendian": False,
+             "fields": [["x", 0, 7, 1], ["y", 4, 7, 1], ["z", 8, 7, 1], ["intensity", 12, 7, 1]],
+             "data_floats": [1.0, 0.5, 0.2, 9.0, 2.0, -0.5, 0.1, 9.0, 3.0, 0.0, 0.3, 9.0, 4.0, 1.0, 0.0, 9.0]}
+    organised = {**cloud, "height": 2, "width": 2, "row_step": 40,  # rows padded by 8 bytes
+                 "data_floats": [1.0, 0.5, 0.2, 9.0, 2.0, -0.5, 0.1, 9.0, 0.0, 0.0,
+                                 3.0, 0.0, 0.3, 9.0, 4.0, 1.0, 0.0, 9.0, 0.0, 0.0]}
+    odom = {"stamp": [12, 500000000], "position": [1.0, 2.0, 0.0], "orientation": [0.0, 0.0, 0.38268, 0.92388],
+            "linear": [0.5, 0.0, 0.0], "angular": [0.0, 0.0, 0.1]}
+    seeds: list[Sample] = [{"msg.json": json.dumps({"cloud": c}).encode()} for c in (cloud, organised)]
+    seeds.append({"msg.json": json.dumps({"odom": odom}).encode()})
+
+    def run(folder: Path) -> Any:
+        from builtin_interfaces.msg import Time
+        from nav_msgs.msg import Odometry
+        from sensor_msgs.msg import PointCloud2, PointField
+
+        try:
+            spec = json.loads((folder / "msg.json").read_bytes())
+        except (ValueError, UnicodeDecodeError, RecursionError):  # the harness's own input, not a message
+            raise MessageError("msg.json: not a message description") from None
+        if not isinstance(spec, dict):
+            raise MessageError("msg.json: not a message description")
+        try:  # building the message is the wire's job: what rclpy refuses never reaches our converter
+            if "cloud" in spec:
+                c = spec["cloud"]
+                msg = PointCloud2()
+                msg.height, msg.width = int(c["height"]), int(c["width"])
+                msg.point_step, msg.row_step = int(c["point_step"]), int(c["row_step"])
+                msg.is_bigendian = bool(c["is_bigendian"])
+                msg.fields = [PointField(name=str(n), offset=int(o), datatype=int(d), count=int(k))
+                              for n, o, d, k in c["fields"]]
+                with np.errstate(all="ignore"):  # huge numbers cast to inf: the converter drops them
+                    raw = np.asarray(c["data_floats"], dtype="<f4").tobytes()
+                msg.data = raw[: int(c.get("cut", len(raw)))]
+            elif "odom" in spec:
+                o = spec["odom"]
+                msg = Odometry()
+                msg.header.stamp = Time(sec=int(o["stamp"][0]), nanosec=int(o["stamp"][1]))
+                p, q, lin, ang = o["position"], o["orientation"], o["linear"], o["angular"]
+                msg.pose.pose.position.x, msg.pose.pose.position.y = float(p[0]), float(p[1])
+                (msg.pose.pose.orientation.x, msg.pose.pose.orientation.y, msg.pose.pose.orientation.z,
+                 msg.pose.pose.orientation.w) = (float(v) for v in q[:4])
+                msg.twist.twist.linear.x, msg.twist.twist.linear.y = float(lin[0]), float(lin[1])
+                msg.twist.twist.angular.z = float(ang[2])
+            else:
+                raise MessageError("msg.json: neither a cloud nor an odometry")
+        except (KeyError, IndexError, TypeError, ValueError, AssertionError, AttributeError, OverflowError):
+            raise MessageError("msg.json: a field rclpy itself refuses") from None
+        if isinstance(msg, PointCloud2):
+            return pointcloud2_to_xyz(msg)
+        return odometry_to_state(msg)
+
+    return Target("ros_messages", seeds, JSON_MUTATORS, run, (MessageError,),
+                  place=lambda exc: bool(str(exc)) and "\n" not in str(exc))
+
+
 TARGET_FACTORIES: dict[str, Callable[[], Target]] = {
     "tree": _tree_target,
     "scenario": _scenario_target,
     "run_config": _run_config_target,
     "eval_groups": _eval_groups_target,
     "vlm_answer": _vlm_target,
+    "faults": _faults_target,
+    "ros_messages": _ros_messages_target,
 }
 
 

@@ -26,7 +26,8 @@ import fuzz_parsers as fz
 
 BUDGET_S = 2.0
 #: Inputs per target: the suite's share (the whole file runs in about 15 s on a shared core).
-EXAMPLES = {"tree": 100, "scenario": 100, "run_config": 100, "eval_groups": 100, "vlm_answer": 300}
+EXAMPLES = {"tree": 100, "scenario": 100, "run_config": 100, "eval_groups": 100, "vlm_answer": 300,
+            "faults": 100, "ros_messages": 200}
 
 _targets: dict[str, fz.Target] = {}
 
@@ -38,6 +39,8 @@ def target(name: str, folder: Path) -> fz.Target:
         t = fz.TARGET_FACTORIES[name]()
         for sample in t.seeds:
             fz.check(t, sample, folder)
+        if t.cli is not None:  # the CLI's first run imports every command module: not the parser's time
+            fz.check(t, t.seeds[0], folder, with_cli=True)
         _targets[name] = t
     return _targets[name]
 
@@ -96,3 +99,5 @@ test_fuzz_scenario = _fuzz("scenario")
 test_fuzz_run_config = _fuzz("run_config")
 test_fuzz_eval_groups = _fuzz("eval_groups")
 test_fuzz_vlm_answer = _fuzz("vlm_answer")
+test_fuzz_faults = _fuzz("faults")
+test_fuzz_ros_messages = _fuzz("ros_messages")

@@ -134,6 +134,10 @@ def test_organised_cloud_with_row_padding_is_read_row_by_row():
     bad.row_step = 20
     with pytest.raises(MessageError, match=r"PointCloud2.row_step: 20 is less than width \* point_step = 48"):
         pointcloud2_to_xyz(bad)
+    negative = _organised(pts, padding=0)
+    negative.height = -1  # found by fuzzing: a Python-built message need not respect uint32
+    with pytest.raises(MessageError, match=r"width 3 and height -1 must be >= 0"):
+        pointcloud2_to_xyz(negative)
     trimmed = _organised(pts, padding=12)
     trimmed.data = trimmed.data[:-12]  # without the last row's padding: still whole
     np.testing.assert_array_equal(pointcloud2_to_xyz(trimmed), pts.reshape(-1, 3))

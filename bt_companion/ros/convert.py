@@ -41,6 +41,8 @@ def pointcloud2_to_xyz(msg: Any, max_points: int = 2_000_000) -> np.ndarray:
         if fields[name].datatype not in (_FLOAT32, _FLOAT64):
             raise MessageError(f"PointCloud2.fields['{name}'].datatype: {fields[name].datatype} is not FLOAT32/64")
     width, height = int(msg.width), int(msg.height)
+    if width < 0 or height < 0:  # uint32 on the wire; a Python-built message may still carry anything
+        raise MessageError(f"PointCloud2: width {width} and height {height} must be >= 0")
     n = width * height
     step = int(msg.point_step)
     if n == 0:
@@ -65,7 +67,7 @@ def pointcloud2_to_xyz(msg: Any, max_points: int = 2_000_000) -> np.ndarray:
     for i, name in enumerate(("x", "y", "z")):
         f = fields[name]
         size = 4 if f.datatype == _FLOAT32 else 8
-        if f.offset + size > step:
+        if f.offset < 0 or f.offset + size > step:
             raise MessageError(f"PointCloud2.fields['{name}'].offset: {f.offset} + {size} exceeds point_step {step}")
         dtype = np.dtype(f"{endian}f{size}")
         out[:, i] = raw[:, f.offset:f.offset + size].copy().view(dtype).ravel()
