@@ -233,6 +233,9 @@ class TrackWithMPPICBF(Skill):
         if not result.safe:
             return self._stop("no admissible command satisfies the CBF", shield_active=True)
         self._io.command(result.command)
+        sent = getattr(self._io, "last_sent", None)  # behind a command gate: what really went out
+        if isinstance(sent, VelocityCommand) and sent != result.command:
+            self.controller.sent(sent)
         self._set_output("command", result.command)
         self._set_output("shield_active", result.shield_active)
         self._set_output("best_trajectory", result.trajectory)

@@ -237,3 +237,14 @@ def test_threads_apply_during_the_call_only():
         assert torch.get_num_threads() == 2
     finally:
         torch.set_num_threads(1)
+
+
+def test_the_next_plan_starts_from_what_the_base_was_sent():
+    from bt_companion.control.mppi import MPPICBF, MPPIConfig
+    from bt_companion.model import Goal, RobotState, VelocityCommand
+
+    c = MPPICBF(MPPIConfig(samples=64, horizon=10))
+    c.command(RobotState(t=0.0, x=0.0, y=0.0, yaw=0.0), Goal(5.0, 0.0, 0.0))
+    assert c.previous_command is not None and c.previous_command[0] > 0.0
+    c.sent(VelocityCommand.zero())  # a gate braked: the base was told zero
+    assert c.previous_command is not None and not c.previous_command.any()

@@ -325,7 +325,7 @@ def test_gated_io_filters_reads_itself_when_blind_and_times_out():
 def test_defaults_suit_the_scout_mini():
     c = safety_config({})
     assert (c.vx_max, c.vy_max, c.wz_max, c.command_timeout_s) == (1.6, 1.0, 1.5, 0.5)
-    assert (c.person_radius_m, c.max_data_age_s, c.future_tolerance_s) == (0.7, 0.5, 0.05)  # 0.7 > contact 0.53
+    assert (c.person_radius_m, c.max_data_age_s, c.future_tolerance_s) == (0.6, 0.5, 0.05)  # 0.6 > contact 0.53
 
 
 def test_config_errors_are_one_line_with_suggestions():
@@ -339,3 +339,11 @@ def test_config_errors_are_one_line_with_suggestions():
         safety_config({"safety": 3})
     with pytest.raises(ConfigError, match=r"point_max_z_m \(0.05\) must be > point_min_z_m"):
         safety_config({"safety": {"point_max_z_m": 0.05}})
+
+
+def test_a_person_walking_away_closes_the_gap_slower_than_one_standing():
+    ahead = [Track(id=1, t=0.0, x=0.9, y=0.0, vx=1.2, vy=0.0)]  # walking away at 1.2 m/s
+    g = gate(frame(tracks=ahead), **NO_ACCEL)
+    assert g.filter(cmd(1.0), 0.0).vx == pytest.approx(1.0)  # following a walker: not braked
+    standing = gate(frame(tracks=[person(0.9, 0.0)]), **NO_ACCEL)
+    assert standing.filter(cmd(1.0), 0.0).is_zero()  # the same gap to someone standing: braked

@@ -80,7 +80,7 @@ class GateConfig:
     command_timeout_s: float = setting(0.5, "no command for this long: send zero (s)", above=0.0)
     # robot and person touch at about 0.53 m centre to centre side-on (sim base half-width 0.3 m,
     # shoulders 0.23 m): the stop radius keeps a margin beyond contact
-    person_radius_m: float = setting(0.7, "stop radius around a tracked person's centre (m); also the floor "
+    person_radius_m: float = setting(0.6, "stop radius around a tracked person's centre (m); also the floor "
                                           "of a tree's person_radius", minimum=0.0)
     point_radius_m: float = setting(0.45, "stop radius around a LiDAR or obstacle point (m)", minimum=0.0)
     brake_decel_mps2: float = setting(1.5, "deceleration the base surely manages, for the braking distance "
@@ -193,6 +193,7 @@ class _Scene:
 
 
 MOVING_CMD = 0.05  # a command this fast (m/s, rad/s) must move the pose: the frozen-odometry check
+PERSON_AWAY_CREDIT = 0.5  # share of a person's speed away from the robot counted in the braking distance
 FROZEN_HOLD_S = 1.0  # stopped this long for a frozen pose before the robot may try again
 
 
@@ -216,7 +217,8 @@ class CommandGate:
         self._frozen_t = -math.inf
         self._scan_key: tuple[int, float | None] | None = None
         # (read time, odom points (K, 2), stop radius of each) of the frames within memory_s
-        self._memory: deque[tuple[float, np.ndarray, np.ndarray]] = deque(maxlen=64)
+        # (t, points (K, 2) odom, stop radii (K,), velocities (K, 2): a person's, zero for points)
+        self._memory: deque[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = deque(maxlen=64)
         # the command in force before the current instant (the acceleration limit's reference)
         self._base = VelocityCommand.zero()
         self._base_t: float | None = None
@@ -241,31 +243,37 @@ class CommandGate:
             if key != self._scan_key:
                 self._scan_key = key
                 pts = self._scan_to_odom(frame)
-                self._memory.append((t, pts, np.full(len(pts), cfg.point_radius_m)))
+                self._memory.append((t, pts, np.full(len(pts), cfg.point_radius_m), np.zeros((len(pts), 2))))
         blocks: list[np.ndarray] = []
         radii: list[np.ndarray] = []
+        vels: list[np.ndarray] = []
         if frame.obstacles is not None:
             obs = np.asarray(frame.obstacles, dtype=float)
             if obs.ndim == 2 and obs.shape[1] >= 2 and len(obs):
                 obs = obs[:, :2][np.isfinite(obs[:, :2]).all(axis=1)]
                 blocks.append(obs)
                 radii.append(np.full(len(obs), cfg.point_radius_m))
+                vels.append(np.zeros((len(obs), 2)))
         if frame.tracks:
-            xy = np.array([[tr.x, tr.y] for tr in frame.tracks], dtype=float).reshape(-1, 2)
-            xy = xy[np.isfinite(xy).all(axis=1)]
-            blocks.append(xy)
-            radii.append(np.full(len(xy), cfg.person_radius_m))
+            rows = np.array([[tr.x, tr.y, tr.vx, tr.vy] for tr in frame.tracks], dtype=float).reshape(-1, 4)
+            ok = np.isfinite(rows[:, :2]).all(axis=1)
+            rows = rows[ok]
+            rows[:, 2:] = np.where(np.isfinite(rows[:, 2:]), rows[:, 2:], 0.0)
+            blocks.append(rows[:, :2])
+            radii.append(np.full(len(rows), cfg.person_radius_m))
+            vels.append(rows[:, 2:])
         if blocks:
-            self._memory.append((t, np.vstack(blocks), np.concatenate(radii)))
+            self._memory.append((t, np.vstack(blocks), np.concatenate(radii), np.vstack(vels)))
         while self._memory and self._memory[0][0] < t - cfg.memory_s - _EPS:
             self._memory.popleft()
 
-    def _points(self, now: float) -> tuple[np.ndarray, np.ndarray]:
-        """Every point (odom, (K, 2)) and its stop radius seen within ``memory_s`` of ``now``."""
-        recent = [(p, r) for t, p, r in self._memory if t >= now - self.config.memory_s - _EPS and len(p)]
+    def _points(self, now: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every point (odom, (K, 2)) seen within ``memory_s`` of ``now``, its stop radius and velocity."""
+        recent = [(p, r, v) for t, p, r, v in self._memory if t >= now - self.config.memory_s - _EPS and len(p)]
         if not recent:
-            return np.zeros((0, 2)), np.zeros(0)
-        return np.vstack([p for p, _ in recent]), np.concatenate([r for _, r in recent])
+            return np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2))
+        return (np.vstack([p for p, _, _ in recent]), np.concatenate([r for _, r, _ in recent]),
+                np.vstack([v for _, _, v in recent]))
 
     def _scan_to_odom(self, frame: SensorFrame) -> np.ndarray:
         pts = np.asarray(frame.points, dtype=float)
@@ -410,7 +418,7 @@ class CommandGate:
         v = np.array([cmd.vx, cmd.vy])
         if scene is None or not v.any():
             return cmd
-        points, all_radii = self._points(now)
+        points, all_radii, all_vels = self._points(now)
         if not len(points):
             return cmd
         cfg = self.config
@@ -425,7 +433,11 @@ class CommandGate:
             return cmd
         rel, dist, radii = rel[near], dist[near], all_radii[near]
         u = rel / np.maximum(dist, 1e-9)[:, None]
-        closing = np.maximum(0.0, np.maximum(u @ v, u @ np.array([robot.vx, robot.vy])))
+        # a person walking away closes the gap slower: credit at most half their speed away
+        # (body frame), so a sudden stop of theirs is still covered by the braking distance
+        pv = all_vels[near]
+        away = np.maximum(0.0, (c * pv[:, 0] + s * pv[:, 1]) * u[:, 0] + (-s * pv[:, 0] + c * pv[:, 1]) * u[:, 1])
+        closing = np.maximum(0.0, np.maximum(u @ v, u @ np.array([robot.vx, robot.vy])) - PERSON_AWAY_CREDIT * away)
         zone = radii + closing * cfg.reaction_s + closing ** 2 / (2 * cfg.brake_decel_mps2)
         inside = dist < zone
         if not inside.any():
@@ -481,6 +493,11 @@ class GatedIO:
         for event in list(self.gate.events)[-new:] if new > 0 else ():
             entry = event.as_log()
             self.decisions.record(float(entry.pop("t")), str(entry.pop("kind")), **entry)
+
+    @property
+    def last_sent(self) -> VelocityCommand:
+        """The command the backend was last given (what a controller should plan on from)."""
+        return self.gate.last_sent
 
     def read(self) -> SensorFrame:
         frame = self.backend.read()

@@ -161,6 +161,17 @@ class MPPICBF:
     def previous_command(self) -> np.ndarray | None:
         return None if self._v_prev is None else self._v_prev.copy()
 
+    def sent(self, command: VelocityCommand) -> None:
+        """What the base was actually told after ``command()`` (a command gate may have cut it).
+
+        The next plan starts from the previous command, because the acceleration limit applies
+        to what the base was told; if a gate braked, planning on from the controller's own
+        command would assume a speed the robot does not have and plan too little braking or
+        too much speed-up.
+        """
+        if self._v_prev is not None:
+            self._v_prev = self.limits.clamp_velocity(np.array([command.vx, command.vy, command.wz], dtype=float))
+
     def command(
         self,
         robot: RobotState,
