@@ -14,6 +14,9 @@ to the last: a leak or a slowdown shows as growth.
 from __future__ import annotations
 
 import argparse
+import contextlib
+import ctypes
+import gc
 import resource
 import sys
 import time
@@ -27,6 +30,18 @@ from bt_companion.sim.scenario import load_scenario
 
 SCENARIOS = ("s1_baseline", "s2_obstacles", "s3_member_leaves", "s4_member_joins", "s5_formation_change")
 FAULT_DIR = Path(__file__).resolve().parent / "faults"
+
+
+def trim_heap() -> None:
+    """Give freed heap memory back to the OS (glibc ``malloc_trim``), where there is glibc.
+
+    Why: an episode's tensors and arrays are freed when it ends, but glibc keeps the pages for
+    reuse, so RSS creeps up by about 1 MB an episode with no Python object left alive (counted
+    with ``gc``). Trimming between episodes separates that retention from a real leak: the
+    trimmed RSS is the figure to watch.
+    """
+    with contextlib.suppress(OSError, AttributeError):  # not glibc: nothing to trim
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
 
 
 def rss_mb() -> float:
@@ -70,8 +85,8 @@ def main(argv: list[str] | None = None) -> int:
     wall0 = time.perf_counter()
     print(f"soak: {args.sim_minutes:g} sim minutes, windows of {args.window_minutes:g} min, "
           f"{len(SCENARIOS)} scenarios x {len(faults)} fault settings", flush=True)
-    print("| window (sim min) | episodes | RSS MB | tick p50 ms (median of episodes) | tick p95 ms (median) |",
-          flush=True)
+    print("| window (sim min) | episodes | RSS MB (after malloc_trim) | tick p50 ms (median of episodes) | "
+          "tick p95 ms (median) |", flush=True)
     print("|---|---|---|---|---|", flush=True)
     while sim_t < total_s:
         scenario = SCENARIOS[episode % len(SCENARIOS)]
@@ -79,7 +94,12 @@ def main(argv: list[str] | None = None) -> int:
         result = run_one(scenario, episode, fault)
         sim_t += float(result["duration_s"])
         episode += 1
-        collisions_moving += int(bool(result.get("collisions_moving", 0)))
+        if result.get("collisions_moving", 0):
+            collisions_moving += 1
+            print(f"  collision while moving: {scenario} seed {episode - 1} faults {fault.stem if fault else None}",
+                  flush=True)
+        gc.collect()
+        trim_heap()
         # each episode reports its own tick p50/p95; a window shows the median of each over its episodes
         p50s.append(float(result["tick_ms_p50"]))
         p95s.append(float(result["tick_ms_p95"]))
