@@ -58,6 +58,7 @@ from bt_companion.decisions import KINDS, DecisionLog
 from bt_companion.decisions import SERVICE_KEY as DECISIONS_KEY
 from bt_companion.errors import UserError
 from bt_companion.model import Goal, Group, Track
+from bt_companion.reasoning.service import chain_filters
 from bt_companion.sim.faults import FaultPlan, load_faults
 from bt_companion.sim.lidar import LidarConfig
 from bt_companion.sim.scenario import COMPANION, Scenario, load_scenario
@@ -108,25 +109,6 @@ def _vlm_steered(goal: Any) -> bool:
     if not isinstance(source, str) or ":" not in source or source.startswith(("geometric", "none", "held")):
         return False
     return not source.split(":", 1)[1].startswith("geometric")
-
-
-class _ChainedFilter:
-    """Two reasoner filters in turn: the caller's (a replay's recorded answers), then the faults'."""
-
-    def __init__(self, first: Any, second: Any) -> None:
-        self.first, self.second = first, second
-
-    def reasoner(self, profile: Any, reasoner: Any) -> Any:
-        return self.second.reasoner(profile, self.first.reasoner(profile, reasoner))
-
-    def latency(self, profile: Any, question: str, latency: Any) -> Any:
-        return self.second.latency(profile, question, self.first.latency(profile, question, latency))
-
-
-def _chain(first: Any, second: Any) -> Any:
-    if first is None or second is None:
-        return first if second is None else second
-    return _ChainedFilter(first, second)
 
 
 def _loggable(config: Mapping[str, Any] | None) -> dict[str, Any]:
@@ -214,7 +196,7 @@ def run_episode(
                    perception=perception, rate_hz=rate_hz, duration_s=duration_s, gate=gate,
                    faults_file=plan.source if plan is not None else None, config=_loggable(config))
         context = Context(io=gated if gated is not None else io, clock=clock, config=dict(config or {}),
-                          reasoner_filter=_chain(reasoner_filter, sim.faults))
+                          reasoner_filter=chain_filters(reasoner_filter, sim.faults))
         context.services[DECISIONS_KEY] = log
         runtime = Runtime(tree=loaded, context=context, rate_hz=rate_hz)
         if gated is not None:

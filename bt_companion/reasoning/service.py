@@ -47,6 +47,26 @@ class ReasonerFilter(Protocol):
         """The latency model of ``question``'s channel instead of ``latency`` (or ``latency`` itself)."""
 
 
+class _ChainedFilter:
+    """Two reasoner filters in turn: the first (a replay's recorded answers), then the second (faults)."""
+
+    def __init__(self, first: ReasonerFilter, second: ReasonerFilter) -> None:
+        self.first, self.second = first, second
+
+    def reasoner(self, profile: ReasonerProfile, reasoner: Any) -> Any:
+        return self.second.reasoner(profile, self.first.reasoner(profile, reasoner))
+
+    def latency(self, profile: ReasonerProfile, question: str, latency: Any) -> Any:
+        return self.second.latency(profile, question, self.first.latency(profile, question, latency))
+
+
+def chain_filters(first: ReasonerFilter | None, second: ReasonerFilter | None) -> ReasonerFilter | None:
+    """One filter that applies ``first`` then ``second`` (either may be None)."""
+    if first is None or second is None:
+        return first if second is None else second
+    return _ChainedFilter(first, second)
+
+
 class ReasonerService:
     """The profile's reasoner behind two QuestionChannels, plus the geometric fallback."""
 
