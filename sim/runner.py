@@ -27,8 +27,10 @@ never waits for a worker thread).
 
 The tree reaches the base only through the command gate (``control/gate.py``, limits from the run
 config's ``safety:`` section); its interventions are ``gate_interventions`` and ``gate`` lines of
-the decision log. ``gate=False`` takes it away, for tests of the metrics that must be able to
-collide; no command-line flag or config does.
+the decision log. Its collision monitor (``GatedIO.monitor``) judges the standing command again at
+every sensor sample, whatever the tree is doing, so a slow tick cannot leave the robot driving
+blind; ``tick_overrun`` delays a command before it reaches the gate. ``gate=False`` takes it
+away, for tests of the metrics that must be able to collide; no command-line flag or config does.
 
 Every episode keeps a decision log (``bt_companion/decisions.py``); with ``decisions=FILE`` or a
 ``record_dir`` it is written as ``decisions.jsonl``, its first line a header that
@@ -189,13 +191,16 @@ def run_episode(
             recorder = Recorder(sim, Path(record_dir))
         clock = SimClock(sim)
         io: Any = SimIO(sim)
-        if sim.faults is not None:
-            io = sim.faults.wrap_io(io)
         gated = gate_io(io, config, clock, history=GATE_HISTORY) if gate else None
+        if gated is not None:
+            io = gated
+            sim.listeners.append(lambda _sim: gated.monitor())  # the collision monitor, at every sample
+        if sim.faults is not None:  # a slow tick holds its command back before the gate sees it, as on a robot
+            io = sim.faults.wrap_io(io)
         log.record(0.0, "episode", scenario=sc.name, scenario_file=sc.source, seed=seed, tree=str(tree),
                    perception=perception, rate_hz=rate_hz, duration_s=duration_s, gate=gate,
                    faults_file=plan.source if plan is not None else None, config=_loggable(config))
-        context = Context(io=gated if gated is not None else io, clock=clock, config=dict(config or {}),
+        context = Context(io=io, clock=clock, config=dict(config or {}),
                           reasoner_filter=chain_filters(reasoner_filter, sim.faults))
         context.services[DECISIONS_KEY] = log
         runtime = Runtime(tree=loaded, context=context, rate_hz=rate_hz)

@@ -12,7 +12,8 @@ from bt_companion.io import SensorFrame
 from bt_companion.perception.detect import WALL_SUPPORT_MARGIN_M, DetectorConfig
 from bt_companion.perception.factory import DETECTORS, make_detector
 from bt_companion.perception.pipeline import PeoplePerception
-from bt_companion.perception.track import PeopleTracker, TrackerConfig, finite_tracks
+from bt_companion.perception.track import PeopleTracker, TrackerConfig
+from bt_companion.track_hold import FiniteTrackHold
 from bt_companion.tree.skill import Param, Skill, config_from, params_from
 
 Status = py_trees.common.Status
@@ -64,6 +65,7 @@ class DetectPeople(Skill):
         self._perception = PeoplePerception(detector=detector, tracker=PeopleTracker(tracker_cfg))
         self._last_points_t: float | None = None
         self._have_output = False
+        self._hold = FiniteTrackHold()  # oracle tracks: a NaN estimate is held, not dropped
 
     def update(self) -> Status:
         frame = self.read_input("frame")
@@ -72,11 +74,12 @@ class DetectPeople(Skill):
         if frame.tracks is not None:
             obstacles = np.asarray(frame.obstacles if frame.obstacles is not None else np.zeros((0, 2)),
                                    dtype=float).reshape(-1, 2)
-            tracks = finite_tracks(frame.tracks)
+            tracks = self._hold(frame.tracks, frame.t)
             dropped = len(frame.tracks) - len(tracks)
             self._publish(tracks, obstacles[np.isfinite(obstacles).all(axis=1)])
-            self.feedback_message = f"oracle: {len(tracks)} tracks" + (f" ({dropped} non-finite dropped)"
-                                                                       if dropped else "")
+            broken = (f" ({self._hold.held} non-finite held on their last estimate)" if self._hold.held else "") + (
+                f" ({dropped} non-finite dropped)" if dropped else "")
+            self.feedback_message = f"oracle: {len(tracks)} tracks{broken}"
             return Status.SUCCESS
         if frame.points is None:
             return self._no_data("frame has neither points nor oracle tracks")

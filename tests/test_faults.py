@@ -499,9 +499,19 @@ def test_a_nan_in_one_track_does_not_abort_the_run():
     assert not r["collision"] and r["min_person_distance_m"] > 0.45
 
 
-def test_non_finite_tracks_are_dropped_and_the_rest_kept():
+def test_a_broken_track_is_held_on_its_last_estimate_and_let_go_after_the_hold():
     from bt_companion.model import Track
-    from bt_companion.perception.track import finite_tracks
+    from bt_companion.track_hold import FiniteTrackHold
 
-    good, bad = Track(id=1, t=0.0, x=1.0, y=0.0), Track(id=2, t=0.0, x=float("nan"), y=0.0)
-    assert finite_tracks([good, bad, Track(id=3, t=0.0, x=0.0, y=0.0, vx=float("inf"))]) == (good,)
+    hold = FiniteTrackHold(hold_s=1.0)
+    walker, other = Track(id=1, t=0.0, x=1.0, y=0.0, vx=1.0), Track(id=2, t=0.0, x=5.0, y=0.0)
+    assert hold([walker, other], 0.0) == (walker, other)
+    nan = Track(id=1, t=0.5, x=float("nan"), y=0.0)
+    held = hold([nan, Track(id=3, t=0.5, x=0.0, y=0.0, vx=float("inf"))], 0.5)
+    assert [tr.id for tr in held] == [1] and hold.held == 1  # never seen finite (id 3): dropped
+    assert held[0].x == pytest.approx(1.5) and held[0].vx == 1.0 and 0 < held[0].confidence < 1
+    assert hold([nan], 0.9)[0].x == pytest.approx(1.9)  # predicted from the last finite estimate
+    assert hold([nan], 1.2) == ()  # longer than hold_s: let go
+    assert hold([nan], 1.3) == ()
+    hold([walker], 2.0)
+    assert hold([], 2.1) == () and hold([nan], 2.2) == ()  # an ID that stopped being reported is forgotten

@@ -238,6 +238,62 @@ def test_nan_tracks_are_dropped_not_trusted():
     assert g.filter(cmd(0.5), 0.0).is_zero()
 
 
+def test_a_person_whose_track_turns_nan_is_still_in_the_way():
+    g = gate(frame(0.0, tracks=[Track(id=1, t=0.0, x=0.7, y=0.0, vx=-0.5)]), **NO_ACCEL)
+    for k in range(1, 8):  # beyond memory_s: only the held track (predicted at -0.5 m/s) is left
+        g.observe(frame(0.1 * k, tracks=[Track(id=1, t=0.1 * k, x=math.nan, y=0.0)]))
+    assert g.filter(cmd(0.5), 0.7).is_zero()
+    assert "nearest 0.35 m" in g.events[-1].detail
+
+
+# -- the collision monitor -----------------------------------------------------------------------
+def test_the_monitor_brakes_a_standing_command_when_a_fresh_frame_shows_someone_close():
+    g = gate(frame(0.0), **NO_ACCEL)
+    assert g.filter(cmd(0.8, 0.3), 0.0).vx == pytest.approx(0.8)
+    g.observe(frame(0.1))
+    assert g.monitor(0.1) is None  # nothing near: the standing command stays
+    g.observe(frame(0.1, tracks=[person(0.8, 0.0)]))
+    assert g.monitor(0.1) is None  # within reaction_s of the command: its own check allowed for this
+    g.observe(frame(0.2, tracks=[person(0.8, 0.0)]))
+    braked = g.monitor(0.2)
+    assert braked is not None and approx(braked) == (0.0, 0.3, 0.0)  # only the sideways part is left
+    assert g.events[-1].kind == "proximity" and g.events[-1].detail.startswith("monitor: ")
+    assert approx(g.last_sent) == (0.0, 0.3, 0.0) and g.last_sent_t == 0.0  # the timeout counts from the tree
+    assert g.monitor(0.3) is None  # already braked: nothing more to send
+
+
+def test_the_monitor_zeroes_on_stale_data_and_on_timeout_but_marks_no_instant():
+    g = gate(frame(0.0), **NO_ACCEL)
+    g.filter(cmd(0.5), 0.0)
+    g.observe(frame(0.4, odom_t=-0.2))  # odometry 0.6 s old (limit 0.5 s)
+    out = g.monitor(0.4)
+    assert out is not None and out.is_zero() and g.events[-1].kind == "stale"
+    assert g.monitor(0.45) is None  # standing still: nothing to judge
+    assert g._ticks == 0  # the monitor marks no instant: two commands of one tick stay one instant
+    h = gate(frame(0.0), **NO_ACCEL)
+    h.filter(cmd(0.5), 0.0)
+    h.observe(frame(0.6))
+    timed_out = h.monitor(0.6)  # no command for 0.6 s (limit 0.5 s): the monitor's timer sends zero too
+    assert timed_out is not None and timed_out.is_zero() and h.events[-1].kind == "timeout"
+    assert h.on_tick(0.7) is None and h.interventions["timeout"] == 1  # once
+
+
+def test_gated_io_monitor_reads_a_fresh_frame_and_sends_only_a_brake():
+    clock = ManualClock()
+    backend = FakeIO(frame(0.0))
+    io = gate_io(backend, {"safety": {"ax_max": 100.0}}, clock)
+    io.command(cmd(1.0))
+    sent = len(backend.sent)
+    clock.set(0.1)
+    backend.frame = frame(0.1)
+    io.monitor()
+    assert len(backend.sent) == sent and backend.reads == 2  # read, judged, nothing to send
+    clock.set(0.2)
+    backend.frame = frame(0.2, tracks=[person(0.8, 0.0)])
+    io.monitor()
+    assert backend.sent[-1].is_zero() and len(backend.sent) == sent + 1
+
+
 # -- several commanders, timeout -----------------------------------------------------------------
 def test_a_later_command_in_the_same_instant_may_only_be_more_conservative():
     g = gate(**NO_ACCEL)

@@ -145,6 +145,17 @@ def test_node_follows_a_person_over_dds_and_stops_on_stale_data(write_yaml, tmp_
         assert diags[-1].status[0].name == "bt_companion: tree"
         keys = {kv.key for kv in diags[-1].status[0].values}
         assert {"tick_ms_p50", "tick_ms_p95", "overruns", "fallback"} <= keys
+
+        # Phase 3: clouds again -> driving; then SIGTERM -> the last command on the wire is zero, exit 0.
+        play_robot(with_cloud=True, until=driving, what="driving again once the clouds come back")
+        proc.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + PHASE_TIMEOUT_S
+        while proc.poll() is None and time.monotonic() < deadline:
+            executor.spin_once(timeout_sec=0.02)
+        for _ in range(25):  # the last messages may still be on their way
+            executor.spin_once(timeout_sec=0.02)
+        assert proc.poll() == 0, "SIGTERM: the node did not exit 0"
+        assert _is_zero(twists[-1]), f"SIGTERM left the robot driving: last cmd_vel {twists[-1]}"
     finally:
         node.destroy_node()
         rclpy.shutdown(context=context)

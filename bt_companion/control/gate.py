@@ -17,7 +17,8 @@ run config (``safety:``), never from the tree. Every command passes these rules,
    brake.
 5. ``proximity``: an independent last-stage distance check on the newest raw data -- LiDAR
    points (moved to odom with the scan's pose and the mount extrinsic, ground and overhead
-   cut), obstacle points and tracks carried by the frame. A point inside its stop radius
+   cut), obstacle points and tracks carried by the frame (a track whose estimate turned NaN is
+   held on its last finite one, ``bt_companion.track_hold``). A point inside its stop radius
    (``point_radius_m``; ``person_radius_m`` for a track's centre) plus the braking distance
    at the current closing speed makes the planar motion toward it removed: the robot may
    only slide past or move away, and stops when no such motion is left.
@@ -25,7 +26,16 @@ run config (``safety:``), never from the tree. Every command passes these rules,
    clock time) may only get more conservative: each axis keeps the smaller magnitude of the
    same sign (zero when the signs differ), so "last wins" can never loosen safety.
 7. ``timeout``: no command for ``command_timeout_s`` makes the gate send zero itself
-   (``on_tick``, which the front ends call after every tick and on their timers).
+   (``on_tick`` after every tick, ``monitor`` on the front end's own schedule).
+
+The collision monitor. A command stands until the next one, and a tick may be slow (a VLM
+call parsed inline, a garbage-collector pause, a loaded CPU): the rules above would judge the
+standing command only when the tree speaks again. ``monitor`` judges it again on every fresh
+frame, on the front end's own schedule and independent of the tree -- the simulator at each
+sensor sample, the ROS node on a timer in its sensor thread -- with ``stale`` (zero) and
+``proximity`` (brake), as Nav2's collision monitor runs beside the controller. It only ever
+makes the standing command more conservative and does not count as a command: the timeout
+still runs from the tree's last one.
 
 Every intervention is an event (time, kind, command before and after the rule, why) kept in
 ``events`` (the newest ``history``), counted per kind in ``interventions`` and in all in
@@ -37,6 +47,7 @@ Core: imports neither py_trees nor ROS.
 from __future__ import annotations
 
 import math
+import threading
 from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -50,6 +61,7 @@ from bt_companion.errors import ConfigError, did_you_mean
 from bt_companion.io import RobotIO, SensorFrame, sensor_pose_in_odom
 from bt_companion.model import VelocityCommand
 from bt_companion.settings import check_settings, declared_settings, setting
+from bt_companion.track_hold import FiniteTrackHold
 
 #: The run-config section whose keys are the GateConfig fields.
 SECTION = "safety"
@@ -216,6 +228,7 @@ class CommandGate:
         self._frozen_pose: tuple[float, float, float] | None = None
         self._frozen_t = -math.inf
         self._scan_key: tuple[int, float | None] | None = None
+        self._track_hold = FiniteTrackHold()  # a track whose estimate broke is still someone: held, not dropped
         # (read time, odom points (K, 2), stop radius of each) of the frames within memory_s
         # (t, points (K, 2) odom, stop radii (K,), velocities (K, 2): a person's, zero for points)
         self._memory: deque[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = deque(maxlen=64)
@@ -254,11 +267,9 @@ class CommandGate:
                 blocks.append(obs)
                 radii.append(np.full(len(obs), cfg.point_radius_m))
                 vels.append(np.zeros((len(obs), 2)))
-        if frame.tracks:
-            rows = np.array([[tr.x, tr.y, tr.vx, tr.vy] for tr in frame.tracks], dtype=float).reshape(-1, 4)
-            ok = np.isfinite(rows[:, :2]).all(axis=1)
-            rows = rows[ok]
-            rows[:, 2:] = np.where(np.isfinite(rows[:, 2:]), rows[:, 2:], 0.0)
+        tracks = self._track_hold(frame.tracks, t) if frame.tracks else ()
+        if tracks:
+            rows = np.array([[tr.x, tr.y, tr.vx, tr.vy] for tr in tracks], dtype=float).reshape(-1, 4)
             blocks.append(rows[:, :2])
             radii.append(np.full(len(rows), cfg.person_radius_m))
             vels.append(rows[:, 2:])
@@ -325,9 +336,42 @@ class CommandGate:
         self.last_sent, self.last_sent_t = out, now
         return out
 
+    def monitor(self, now: float) -> VelocityCommand | None:
+        """The collision monitor: the standing command judged on the newest frame; what to send (else None).
+
+        Call ``observe`` with a fresh frame first. Only ``timeout``, ``stale`` and
+        ``proximity`` run, the last only on a command older than ``reaction_s`` (the blind
+        time its own check already allowed for, so a tree on time is not braked twice). A
+        monitor may stop or brake the robot, never speed it up; the send time stays the
+        tree's, so ``command_timeout_s`` still counts from the tree's last command; and it
+        marks no instant (``on_tick`` does), so it may run between two commands of one tick
+        without splitting them.
+        """
+        timed_out = self._timeout(now)
+        if timed_out is not None:
+            return timed_out
+        standing = self._in_force(now)
+        if standing.is_zero():
+            return None
+        stale = self._staleness(now)
+        if stale:
+            out = self._event(now, "stale", standing, VelocityCommand.zero(), f"monitor: {stale}")
+        elif self.last_sent_t is not None and now - self.last_sent_t <= self.config.reaction_s + _EPS:
+            return None  # the command's own check covered this long (reaction_s is in its braking distance)
+        else:
+            out = self._proximity(now, standing, who="monitor: ")
+        if _same(out, standing):
+            return None
+        self.last_sent = out
+        return out
+
     def on_tick(self, now: float) -> VelocityCommand | None:
         """End of an instant; the zero to send when the last command timed out (else None)."""
         self._ticks += 1
+        return self._timeout(now)
+
+    def _timeout(self, now: float) -> VelocityCommand | None:
+        """The zero to send when the last command is ``command_timeout_s`` old (else None)."""
         if self.last_sent_t is None or self.last_sent.is_zero():
             return None
         age = now - self.last_sent_t
@@ -412,7 +456,7 @@ class CommandGate:
         return self._event(now, "accel", cmd, out, f"speeding up from ({prev.vx:.2f}, {prev.vy:.2f}, {prev.wz:.2f}) "
                                                    f"over {dt:.3f} s")
 
-    def _proximity(self, now: float, cmd: VelocityCommand) -> VelocityCommand:
+    def _proximity(self, now: float, cmd: VelocityCommand, who: str = "") -> VelocityCommand:
         """Remove the planar motion toward anything inside its stop radius plus the braking distance."""
         scene = self._scene
         v = np.array([cmd.vx, cmd.vy])
@@ -458,7 +502,7 @@ class CommandGate:
         if _same(out, cmd):
             return cmd
         return self._event(now, "proximity", cmd, out,
-                           f"{int(inside.sum())} point(s) inside the stop zone, nearest {nearest:.2f} m: "
+                           f"{who}{int(inside.sum())} point(s) inside the stop zone, nearest {nearest:.2f} m: "
                            f"motion toward them removed")
 
     def _event(self, now: float, kind: str, before: VelocityCommand, after: VelocityCommand,
@@ -473,8 +517,9 @@ class GatedIO:
     """A RobotIO that passes frames through the gate's eyes and commands through its rules.
 
     ``read()`` is the backend's, and the gate observes the frame; ``command()`` sends the
-    gated command; ``on_tick()`` (or ``post_tick``, a ``Runtime.post_tick`` hook) applies the
-    command timeout. When the tree has read no frame at this instant (a tree without
+    gated command; ``on_tick()`` (or ``post_tick``, a ``Runtime.post_tick`` hook) ends a tick
+    and applies the command timeout; ``monitor()`` is the collision monitor's pass, for a front
+    end's own schedule (it applies the timeout too). When the tree has read no frame at this instant (a tree without
     ReadSensors, or one that commands before it reads), ``command()`` reads one itself, so the
     distance check never judges from an old picture.
     """
@@ -485,6 +530,9 @@ class GatedIO:
         self.clock = clock
         self.decisions: DecisionLog = NullDecisionLog()  # where every intervention is written
         self._logged = 0
+        # the tree's thread commands while a front end's monitor may run in another (the ROS
+        # node's sensor thread): one at a time through the gate
+        self._lock = threading.RLock()
 
     def _log_new_events(self) -> None:
         """Write the gate's interventions since the last call to the decision log."""
@@ -500,23 +548,39 @@ class GatedIO:
         return self.gate.last_sent
 
     def read(self) -> SensorFrame:
-        frame = self.backend.read()
-        self.gate.observe(frame, self.clock.now())
-        return frame
+        with self._lock:
+            frame = self.backend.read()
+            self.gate.observe(frame, self.clock.now())
+            return frame
 
     def command(self, cmd: VelocityCommand) -> None:
-        now = self.clock.now()
-        if self.gate.frame_age(now) > _EPS:  # the tree read nothing this instant: look for itself
-            self.read()
-        self.backend.command(self.gate.filter(cmd, now))
-        self._log_new_events()
+        with self._lock:
+            now = self.clock.now()
+            if self.gate.frame_age(now) > _EPS:  # the tree read nothing this instant: look for itself
+                self.read()
+            self.backend.command(self.gate.filter(cmd, now))
+            self._log_new_events()
 
     def on_tick(self, now: float | None = None) -> None:
-        """After every tick (and on a front end's timer): send zero when the command timed out."""
-        zero = self.gate.on_tick(self.clock.now() if now is None else now)
-        if zero is not None:
-            self.backend.command(zero)
-        self._log_new_events()
+        """After every tick: the instant ends, and zero goes out when the command timed out."""
+        with self._lock:
+            zero = self.gate.on_tick(self.clock.now() if now is None else now)
+            if zero is not None:
+                self.backend.command(zero)
+            self._log_new_events()
+
+    def monitor(self, now: float | None = None) -> None:
+        """The collision monitor's pass (see the module docstring): read a frame, brake if it shows danger.
+
+        The front end calls it on its own schedule, with fresh data, whatever the tree is doing.
+        """
+        with self._lock:
+            t = self.clock.now() if now is None else now
+            self.gate.observe(self.backend.read(), t)
+            braked = self.gate.monitor(t)
+            if braked is not None:
+                self.backend.command(braked)
+            self._log_new_events()
 
     def post_tick(self, runtime: object) -> None:
         """``Runtime.post_tick`` hook: ``runtime.post_tick.append(gated.post_tick)``."""
@@ -524,9 +588,10 @@ class GatedIO:
 
     def stop(self) -> None:
         """Send zero straight to the backend (shutdown); zero is always allowed."""
-        zero = VelocityCommand.zero()
-        self.gate.last_sent, self.gate.last_sent_t = zero, self.clock.now()
-        self.backend.command(zero)
+        with self._lock:
+            zero = VelocityCommand.zero()
+            self.gate.last_sent, self.gate.last_sent_t = zero, self.clock.now()
+            self.backend.command(zero)
 
 
 def gate_io(io: RobotIO, config: Mapping[str, Any] | None, clock: Clock, history: int = 256) -> GatedIO:

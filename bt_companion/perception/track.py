@@ -83,13 +83,6 @@ class TrackerConfig:
         check_settings(self)
 
 
-def finite_tracks(tracks: tuple[Track, ...] | list[Track]) -> tuple[Track, ...]:
-    """The tracks whose time, position and velocity are all finite (a NaN must not reach the
-    reasoners or the controller: one bad track is dropped, the rest go on)."""
-    return tuple(tr for tr in tracks
-                 if all(math.isfinite(float(v)) for v in (tr.t, tr.x, tr.y, tr.vx, tr.vy)))
-
-
 class _KalmanTrack:
     """State [x, y, vx, vy] and covariance of one person, plus its bookkeeping."""
 

@@ -4,8 +4,15 @@ The node is the ROS implementation of RobotIO: it keeps the newest LiDAR cloud a
 odometry from its subscriptions, publishes body-frame Twist commands, and ticks the
 tree on ROS time (so it follows /clock under ``use_sim_time``). Every command passes the
 command gate (``control.gate``: the run config's ``safety:`` limits, stale and future-stamped
-odometry or clouds, the distance check, the command timeout on a timer) before the wire. Diagnostics carry the
+odometry or clouds, the distance check, the command timeout) before the wire. Diagnostics carry the
 tick timing and the fallback in force, so an operator sees when the VLM is not in use.
+
+Two threads. The subscriptions and the gate's collision monitor (a 20 Hz timer: timeout,
+stale data, distance check on the newest cloud) run on an executor in a thread of their own;
+the tree ticks in the main thread. So a slow tick -- a VLM answer parsed inline, a loaded CPU
+-- neither stops the node from taking in data nor leaves the last command standing unchecked.
+SIGINT and SIGTERM stop the tree, send zero velocity while the context is still valid, and
+exit 0.
 
 Parameters (``--ros-args -p name:=value``):
   tree         tree file or installed tree name             (default: companion)
@@ -100,21 +107,38 @@ class RosRobotIO:
 
 
 class RosClock:
-    """ROS time (sim time under use_sim_time); waiting spins the node so callbacks run."""
+    """ROS time (sim time under use_sim_time); the callbacks run in the executor's own thread."""
 
-    def __init__(self, node: Any, executor: Any) -> None:
+    POLL_S = 0.005  # how finely waiting checks ROS time (which /clock may drive under use_sim_time)
+
+    def __init__(self, node: Any, stopped: threading.Event) -> None:
         self._node = node
-        self._executor = executor
+        self._stopped = stopped
 
     def now(self) -> float:
         return self._node.get_clock().now().nanoseconds * 1e-9
 
     def sleep_until(self, t: float) -> None:
-        while True:
+        while not self._stopped.is_set():
             remaining = t - self.now()
             if remaining <= 0:
                 return
-            self._executor.spin_once(timeout_sec=min(remaining, 0.05))
+            self._stopped.wait(min(remaining, self.POLL_S))
+        raise KeyboardInterrupt  # a signal arrived while the tree waited: stop as Ctrl-C does
+
+
+def _stop_on_signals(stopped: threading.Event) -> None:
+    """SIGINT and SIGTERM end the run like Ctrl-C, in the main thread, so the zero command goes out."""
+    import signal
+
+    def handler(signum: int, _frame: Any) -> None:
+        if stopped.is_set():
+            return  # already stopping: a second signal must not cut the zero command short
+        stopped.set()
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGINT, handler)
+    signal.signal(signal.SIGTERM, handler)
 
 
 def _parse_args(argv: Sequence[str]) -> argparse.Namespace:
@@ -199,12 +223,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         extrinsic = SensorExtrinsic(*(float(node.declare_parameter(f"sensor_{k}", d).value)
                                       for k, d in (("x", 0.0), ("y", 0.0), ("z", 0.4), ("yaw", 0.0))))
         config = _alias_vlm_profile(load_run_config(params["config"]), params["reasoner"], params["config"])
-        executor = SingleThreadedExecutor()
-        executor.add_node(node)
         tree = load_tree(params["tree"])
-        clock = RosClock(node, executor)
-        # every command passes the gate (limits from the run config's safety:, never the tree);
-        # the timer applies its command timeout even while the tree is not commanding
+        stopped = threading.Event()
+        _stop_on_signals(stopped)
+        clock = RosClock(node, stopped)
+        # every command passes the gate (limits from the run config's safety:, never the tree)
         io = gate_io(RosRobotIO(node, extrinsic), config, clock)
         decisions = DecisionLog(str(params["decisions"]) or default_decisions_path())
         decisions.record(clock.now(), "episode", ros=True, tree=str(params["tree"]), config=params["config"],
@@ -214,7 +237,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         context.services[DECISIONS_KEY] = decisions
         runtime = Runtime(tree=tree, context=context, rate_hz=params["rate_hz"])
         runtime.post_tick.append(io.post_tick)
-        node.create_timer(min(0.05, io.gate.config.command_timeout_s / 4), io.on_tick)
+        # the collision monitor, whatever the tree is doing: timeout, stale data, distance check
+        node.create_timer(min(0.05, io.gate.config.command_timeout_s / 4), io.monitor)
         diagnostics = node.create_publisher(DiagnosticArray, "/diagnostics", 1)
 
         def publish_diagnostics(rt: Runtime) -> None:
@@ -237,10 +261,17 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         runtime.post_tick.append(publish_diagnostics)
         node.get_logger().info(f"companion: tree '{tree.name}' from {tree.source} at {params['rate_hz']} Hz")
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        spinner = threading.Thread(target=executor.spin, name="companion-sensors", daemon=True)
+        spinner.start()
         try:
             runtime.run(duration_s=args.duration_s)
         finally:
-            io.stop()
+            io.stop()  # zero first, while the context is valid; then the sensor thread may go
+            executor.shutdown(timeout_sec=1.0)
+            spinner.join(timeout=2.0)
+            io.stop()  # the monitor may have sent its last brake after the first zero
             decisions.close()
     except UserError as exc:
         print(f"error: {exc}", file=sys.stderr)
