@@ -136,8 +136,12 @@ def test_organised_cloud_with_row_padding_is_read_row_by_row():
         pointcloud2_to_xyz(bad)
     negative = _organised(pts, padding=0)
     negative.height = -1  # found by fuzzing: a Python-built message need not respect uint32
-    with pytest.raises(MessageError, match=r"width 3 and height -1 must be >= 0"):
+    with pytest.raises(MessageError, match=r"PointCloud2.height: -1 is not a uint32"):
         pointcloud2_to_xyz(negative)
+    huge = _organised(pts, padding=0)
+    huge.row_step = 1e308  # found by fuzzing (10,000 inputs): an OverflowError before
+    with pytest.raises(MessageError, match=r"PointCloud2.row_step: 1e\+308 is not a uint32"):
+        pointcloud2_to_xyz(huge)
     trimmed = _organised(pts, padding=12)
     trimmed.data = trimmed.data[:-12]  # without the last row's padding: still whole
     np.testing.assert_array_equal(pointcloud2_to_xyz(trimmed), pts.reshape(-1, 3))
@@ -159,6 +163,17 @@ def test_quaternion_is_normalised_before_yaw():
         odometry_to_state(_odom_with_quaternion(0, 0, 0, 0))
     with pytest.raises(MessageError, match=r"orientation.z: nan is not finite"):
         odometry_to_state(_odom_with_quaternion(0, 0, math.nan, 1.0))
+
+
+@pytest.mark.parametrize("sec", [10**400, float("nan"), "soon"])
+def test_a_stamp_no_real_message_carries_is_a_message_error(sec):
+    from types import SimpleNamespace
+
+    from bt_companion.ros.convert import stamp_to_seconds
+
+    # found by fuzzing (10,000 inputs): a 400-digit sec was an OverflowError before
+    with pytest.raises(MessageError, match=r"header.stamp: "):
+        stamp_to_seconds(SimpleNamespace(sec=sec, nanosec=0))
 
 
 @pytest.mark.parametrize("bad", [math.nan, math.inf, -math.inf, 1e9, -11.0])

@@ -22,8 +22,29 @@ class MessageError(ValueError):
     """A ROS message is malformed; the text names the field and the value."""
 
 
+_UINT32_MAX = 2**32 - 1
+
+
 def stamp_to_seconds(stamp: Any) -> float:
-    return float(stamp.sec) + 1e-9 * float(stamp.nanosec)
+    """``builtin_interfaces/Time`` in seconds; MessageError for a value no real stamp carries."""
+    try:
+        t = float(stamp.sec) + 1e-9 * float(stamp.nanosec)
+    except (TypeError, ValueError, OverflowError, AttributeError) as exc:
+        raise MessageError(f"header.stamp: not a time ({type(exc).__name__}: {exc})") from None
+    if not math.isfinite(t):
+        raise MessageError(f"header.stamp: {t} is not finite")
+    return t
+
+
+def _uint32(value: Any, where: str) -> int:
+    """A uint32 field as an int; MessageError (naming ``where``) for anything else."""
+    try:
+        n = int(value)
+    except (TypeError, ValueError, OverflowError) as exc:
+        raise MessageError(f"{where}: {value!r} is not a uint32 ({exc})") from None
+    if not 0 <= n <= _UINT32_MAX or n != value:
+        raise MessageError(f"{where}: {value!r} is not a uint32 (0..{_UINT32_MAX})")
+    return n
 
 
 def pointcloud2_to_xyz(msg: Any, max_points: int = 2_000_000) -> np.ndarray:
@@ -40,18 +61,17 @@ def pointcloud2_to_xyz(msg: Any, max_points: int = 2_000_000) -> np.ndarray:
             raise MessageError(f"PointCloud2.fields: no '{name}' field (have {sorted(fields)})")
         if fields[name].datatype not in (_FLOAT32, _FLOAT64):
             raise MessageError(f"PointCloud2.fields['{name}'].datatype: {fields[name].datatype} is not FLOAT32/64")
-    width, height = int(msg.width), int(msg.height)
-    if width < 0 or height < 0:  # uint32 on the wire; a Python-built message may still carry anything
-        raise MessageError(f"PointCloud2: width {width} and height {height} must be >= 0")
+    # uint32 on the wire; a Python-built message may still carry anything
+    width, height = _uint32(msg.width, "PointCloud2.width"), _uint32(msg.height, "PointCloud2.height")
     n = width * height
-    step = int(msg.point_step)
+    step = _uint32(msg.point_step, "PointCloud2.point_step")
     if n == 0:
         return np.zeros((0, 3), dtype=np.float32)
     if n > max_points:
         raise MessageError(f"PointCloud2: {n} points exceeds the limit of {max_points}")
     if step <= 0:
         raise MessageError(f"PointCloud2.point_step: {step} must be > 0")
-    row_step = int(msg.row_step)
+    row_step = _uint32(msg.row_step, "PointCloud2.row_step")
     if row_step < width * step:
         raise MessageError(f"PointCloud2.row_step: {row_step} is less than width * point_step = {width * step}")
     data = memoryview(msg.data).cast("B") if not isinstance(msg.data, (bytes, bytearray)) else msg.data
@@ -67,10 +87,11 @@ def pointcloud2_to_xyz(msg: Any, max_points: int = 2_000_000) -> np.ndarray:
     for i, name in enumerate(("x", "y", "z")):
         f = fields[name]
         size = 4 if f.datatype == _FLOAT32 else 8
-        if f.offset < 0 or f.offset + size > step:
-            raise MessageError(f"PointCloud2.fields['{name}'].offset: {f.offset} + {size} exceeds point_step {step}")
+        offset = _uint32(f.offset, f"PointCloud2.fields['{name}'].offset")
+        if offset + size > step:
+            raise MessageError(f"PointCloud2.fields['{name}'].offset: {offset} + {size} exceeds point_step {step}")
         dtype = np.dtype(f"{endian}f{size}")
-        out[:, i] = raw[:, f.offset:f.offset + size].copy().view(dtype).ravel()
+        out[:, i] = raw[:, offset:offset + size].copy().view(dtype).ravel()
     return out[np.isfinite(out).all(axis=1)]
 
 
