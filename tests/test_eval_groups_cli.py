@@ -67,7 +67,28 @@ def test_table_output(tmp_path, capsys):
     obs, groups = write_sequence(tmp_path)
     assert main(["eval-groups", "--obsmat", str(obs), "--groups", str(groups)]) == 0
     out = capsys.readouterr().out
-    assert "G-MITRE geometric" in out and "G-MITRE singletons" in out and "exact-group" in out
+    assert "G-MITRE partition" in out and "G-MITRE threshold" in out and "G-MITRE singletons" in out
+    assert "exact-group partition" in out
+
+
+def test_method_picks_what_is_scored_and_the_baselines_stay_beside_it(tmp_path, capsys):
+    obs, groups = write_sequence(tmp_path)
+    scores = {}
+    for method in ("partition", "threshold", "singletons"):
+        assert main(["eval-groups", "--obsmat", str(obs), "--groups", str(groups), "--method", method,
+                     "--json"]) == 0
+        r = json.loads(capsys.readouterr().out)
+        assert r["method"] == method and set(r) >= {"threshold", "singletons"}
+        scores[method] = r
+    # persons 1 and 2 walk abreast at one velocity: both detectors find them; everyone alone does not
+    assert scores["threshold"]["gmitre"]["f1"] == pytest.approx(1.0)
+    floor = scores["partition"]["singletons"]["f1"]
+    assert scores["singletons"]["gmitre"]["f1"] == pytest.approx(floor) and floor < 0.9
+    assert scores["partition"]["threshold"] == scores["threshold"]["threshold"]
+    assert scores["partition"]["params"] is not None and scores["threshold"]["params"] is None
+    with pytest.raises(SystemExit) as exc:  # argparse: one usage line naming the choices, exit 2
+        main(["eval-groups", "--obsmat", str(obs), "--groups", str(groups), "--method", "magic"])
+    assert exc.value.code == 2 and "invalid choice: 'magic'" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(

@@ -1,6 +1,7 @@
 """``bt-companion eval-groups``: score the geometric reasoner's scene partition on ETH/UCY data.
 
     bt-companion eval-groups --obsmat PATH --groups PATH [--window-s 3.2] [--stride-s 1.6]
+                             [--method partition|threshold|singletons]
                              [--predictions-out FILE.csv] [--json]
 
 (docs/ARCHITECTURE.md, "Group identification on real data", contract.) Each window's people are
@@ -13,9 +14,16 @@ order, so it carries its previous answer (pair hysteresis) as it would online. `
 ``window_start_frame,window_end_frame,ped_id,group``: one row per person per window; every
 group, singletons included, gets a label of its own (``w<start>_g<k>``).
 
+``--method`` picks what is scored as ``gmitre`` (and written by ``--predictions-out``):
+``partition``, the shipped method (default); ``threshold``, the plain detector with no fitted
+parameter (mean distance <= 2 m and mean velocity difference <= 0.5 m/s over the window,
+connected components); ``singletons``, everyone alone. The threshold detector and the floor are
+always reported beside it, so no change can silently fall below them.
+
 JSON keys: ``obsmat``, ``groups``, ``window_s``, ``stride_s``, ``windows``, ``people``,
-``gmitre`` {precision, recall, f1}, ``exact`` {precision, recall, f1}, ``singletons``
-{precision, recall, f1, exact_f1}, ``params`` (the partition parameters).
+``method``, ``gmitre`` {precision, recall, f1}, ``exact`` {precision, recall, f1}, ``singletons``
+{precision, recall, f1, exact_f1}, ``threshold`` {precision, recall, f1, exact_f1}, ``params``
+(the partition parameters; null for the other methods).
 """
 
 from __future__ import annotations
@@ -28,9 +36,12 @@ import math
 from pathlib import Path
 
 from bt_companion.errors import UserError
-from bt_companion.reasoning.ethucy import read_groups, read_obsmat
+from bt_companion.reasoning.ethucy import Obsmat, read_groups, read_obsmat
 from bt_companion.reasoning.geometric import GeometricReasoner
+from bt_companion.reasoning.grouping import singletons_partition, threshold_partition
 from bt_companion.reasoning.groups_eval import GroupEval, evaluate
+
+METHODS = ("partition", "threshold", "singletons")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -41,6 +52,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--groups", required=True, help="groups.txt (one group of IDs per line)")
     parser.add_argument("--window-s", type=float, default=3.2, help="window length in seconds (3.2)")
     parser.add_argument("--stride-s", type=float, default=1.6, help="step between windows in seconds (1.6)")
+    parser.add_argument("--method", choices=METHODS, default="partition",
+                        help="what is scored: the shipped partition (default), the plain threshold "
+                             "detector, or everyone alone; the last two are always reported beside it")
     parser.add_argument("--predictions-out", default=None, metavar="FILE.csv",
                         help="write window_start_frame,window_end_frame,ped_id,group")
     parser.add_argument("--json", action="store_true", help="print one JSON object")
@@ -59,17 +73,29 @@ def run(args: argparse.Namespace) -> int:
     obs = read_obsmat(args.obsmat)
     groups = read_groups(args.groups, known_ids=set(obs.person_ids()))
     reasoner = GeometricReasoner()
-    result = evaluate(
-        obs, groups, reasoner.partition, window_s, stride_s, history_s=reasoner.partition_params.window_s
-    )
+    result = score_method(args.method, obs, groups, window_s, stride_s, reasoner)
+    threshold = result if args.method == "threshold" else score_method("threshold", obs, groups, window_s, stride_s)
     if args.predictions_out:
         write_predictions(Path(args.predictions_out), result)
-    report = as_json(args, result, window_s, stride_s, reasoner)
+    report = as_json(args, result, threshold, window_s, stride_s, reasoner)
     if args.json:
         print(json.dumps(report, indent=2))
     else:
         print(format_table(report))
     return 0
+
+
+def score_method(method: str, obs: Obsmat, groups: list[frozenset[int]], window_s: float, stride_s: float,
+                 reasoner: GeometricReasoner | None = None) -> GroupEval:
+    """One method of ``METHODS`` over a sequence's windows (a fresh reasoner unless one is given)."""
+    if method == "partition":
+        r = reasoner or GeometricReasoner()
+        return evaluate(obs, groups, r.partition, window_s, stride_s, history_s=r.partition_params.window_s)
+    if method == "threshold":
+        return evaluate(obs, groups, lambda scene: threshold_partition(scene, window_s), window_s, stride_s)
+    if method == "singletons":
+        return evaluate(obs, groups, singletons_partition, window_s, stride_s)
+    raise UserError(f"--method must be one of {', '.join(METHODS)}, got '{method}'")
 
 
 def write_predictions(path: Path, result: GroupEval) -> None:
@@ -89,9 +115,10 @@ def write_predictions(path: Path, result: GroupEval) -> None:
 
 
 def as_json(
-    args: argparse.Namespace, result: GroupEval, window_s: float, stride_s: float, reasoner: GeometricReasoner
+    args: argparse.Namespace, result: GroupEval, threshold: GroupEval, window_s: float, stride_s: float,
+    reasoner: GeometricReasoner,
 ) -> dict:
-    s, f = result.score, result.floor
+    s, f, th = result.score, result.floor, threshold.score
     return {
         "obsmat": str(args.obsmat),
         "groups": str(args.groups),
@@ -99,22 +126,28 @@ def as_json(
         "stride_s": stride_s,
         "windows": s.windows,
         "people": result.people,
+        "method": args.method,
         "gmitre": {"precision": s.precision, "recall": s.recall, "f1": s.f1},
         "exact": {"precision": s.exact_precision, "recall": s.exact_recall, "f1": s.exact_f1},
         "singletons": {"precision": f.precision, "recall": f.recall, "f1": f.f1, "exact_f1": f.exact_f1},
-        "params": dataclasses.asdict(reasoner.partition_params),
+        "threshold": {"precision": th.precision, "recall": th.recall, "f1": th.f1, "exact_f1": th.exact_f1},
+        "params": dataclasses.asdict(reasoner.partition_params) if args.method == "partition" else None,
     }
 
 
 def format_table(r: dict) -> str:
-    g, e, f = r["gmitre"], r["exact"], r["singletons"]
+    g, e, f, th, m = r["gmitre"], r["exact"], r["singletons"], r["threshold"], r["method"]
     lines = [
         f"{r['obsmat']}: {r['people']} people, {r['windows']} windows of {r['window_s']:g} s "
         f"every {r['stride_s']:g} s",
-        f"{'':22}{'precision':>10}{'recall':>10}{'F1':>10}",
-        f"{'G-MITRE geometric':22}{g['precision']:10.3f}{g['recall']:10.3f}{g['f1']:10.3f}",
-        f"{'G-MITRE singletons':22}{f['precision']:10.3f}{f['recall']:10.3f}{f['f1']:10.3f}",
-        f"{'exact-group geometric':22}{e['precision']:10.3f}{e['recall']:10.3f}{e['f1']:10.3f}",
-        f"{'exact-group singletons':22}{'':10}{'':10}{f['exact_f1']:10.3f}",
+        f"{'':24}{'precision':>10}{'recall':>10}{'F1':>10}",
+        f"{'G-MITRE ' + m:24}{g['precision']:10.3f}{g['recall']:10.3f}{g['f1']:10.3f}",
     ]
+    if m != "threshold":
+        lines.append(f"{'G-MITRE threshold':24}{th['precision']:10.3f}{th['recall']:10.3f}{th['f1']:10.3f}")
+    if m != "singletons":
+        lines.append(f"{'G-MITRE singletons':24}{f['precision']:10.3f}{f['recall']:10.3f}{f['f1']:10.3f}")
+    lines += [f"{'exact-group ' + m:24}{e['precision']:10.3f}{e['recall']:10.3f}{e['f1']:10.3f}"]
+    if m != "threshold":
+        lines.append(f"{'exact-group threshold':24}{'':10}{'':10}{th['exact_f1']:10.3f}")
     return "\n".join(lines)

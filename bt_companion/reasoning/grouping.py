@@ -347,3 +347,46 @@ def partition(
         cost = apply_hysteresis(cost, ids, previous, params.hysteresis)
     parts = grow(cost, cluster(cost, params.merge_mean_cost), params)
     return [frozenset(ids[i] for i in grp) for grp in parts]
+
+
+#: The plain threshold detector's limits (issue 11): the floor any grouping method must beat.
+THRESHOLD_DISTANCE_M = 2.0
+THRESHOLD_DVEL_MPS = 0.5
+
+
+def threshold_partition(
+    scene: Scene, window_s: float, max_distance_m: float = THRESHOLD_DISTANCE_M,
+    max_dvel_mps: float = THRESHOLD_DVEL_MPS,
+) -> list[frozenset[int]]:
+    """The plain threshold detector: mean distance <= 2 m and mean |dv| <= 0.5 m/s, connected components.
+
+    Why it exists: it has no fitted parameter at all, so it is the honest baseline the shipped
+    method is reported beside (``eval-groups``); a change that falls below it has learned the
+    sequences it was tuned on, not how people walk. Means are over each pair's common time in
+    the last ``window_s``.
+    """
+    if not scene.tracks:
+        return []
+    params = PartitionParams(window_s=window_s)
+    stats = pair_stats(scene, params)
+    linked = (stats.distance <= max_distance_m) & (stats.dvel <= max_dvel_mps)
+    ids = [tr.id for tr in scene.tracks]
+    label = list(range(len(ids)))
+
+    def root(i: int) -> int:
+        while label[i] != i:
+            label[i] = label[label[i]]
+            i = label[i]
+        return i
+
+    for i, j in zip(*np.nonzero(np.triu(linked, k=1)), strict=True):
+        label[root(int(i))] = root(int(j))
+    groups: dict[int, set[int]] = {}
+    for k, pid in enumerate(ids):
+        groups.setdefault(root(k), set()).add(pid)
+    return [frozenset(g) for g in groups.values()]
+
+
+def singletons_partition(scene: Scene) -> list[frozenset[int]]:
+    """Everyone alone: the floor of G-MITRE (a correct singleton earns its link)."""
+    return [frozenset({tr.id}) for tr in scene.tracks]
