@@ -4,21 +4,13 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 from pathlib import Path
 
 import numpy as np
 import pytest
+from eth_data import DATA
 
 from bt_companion.cli import main
-
-# The ETH/UCY sequences: where BT_COMPANION_ETH_DIR says, else beside the project (../shared),
-# else the workplace's shared folder; the tests that need them skip when none has them.
-_CANDIDATES = [Path(p) for p in (os.environ.get("BT_COMPANION_ETH_DIR"),) if p] + [
-    Path(__file__).resolve().parents[2] / "shared" / "datasets" / "eth_ewap",
-    Path("/work/shared/datasets/eth_ewap"),
-]
-DATA = next((c for c in _CANDIDATES if (c / "seq_eth" / "obsmat.txt").exists()), _CANDIDATES[0])
 
 
 def write_sequence(tmp_path: Path) -> tuple[Path, Path]:
@@ -127,8 +119,10 @@ def test_real_hotel_beats_the_singletons_floor(capsys):
 
 @pytest.mark.slow
 @pytest.mark.skipif(not (DATA / "seq_eth" / "obsmat.txt").exists(), reason="ETH data not present")
-@pytest.mark.parametrize(("sequence", "target"), [("seq_eth", 0.90), ("seq_hotel", 0.88)])
+@pytest.mark.parametrize(("sequence", "target"), [("seq_eth", 0.88), ("seq_hotel", 0.93)])
 def test_real_sequences_meet_the_gmitre_targets_with_one_parameter_set(sequence, target, capsys):
+    # in-sample: the defaults were chosen on these sequences (the cross-sequence figures are
+    # benchmarks/fit_grouping.py's); a guard against regressions, not a measure of transfer
     d = DATA / sequence
     assert main(["eval-groups", "--obsmat", str(d / "obsmat.txt"), "--groups", str(d / "groups.txt"),
                  "--json"]) == 0

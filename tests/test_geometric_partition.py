@@ -166,8 +166,9 @@ def test_grow_lets_a_group_absorb_a_looser_member_but_not_a_pair():
     # A pair's threshold is grow_cost (1.0 here): the same loose link does not join a pair.
     pair = np.array([[0.0, 0.4, 1.15], [0.4, 0.0, 1.5], [1.15, 1.5, 0.0]])
     assert sorted(map(sorted, grow(pair, cluster(pair, 1.6), p))) == [[0, 1], [2]]
-    # Off by default: the strict clustering stands.
-    assert sorted(map(sorted, grow(cost, cluster(cost, 1.6), PartitionParams(grow_cost=1.0)))) == [
+    # Off (grow_cost 1, nothing per member): the strict clustering stands.
+    off = PartitionParams(grow_cost=1.0, grow_cost_per_member=0.0)
+    assert sorted(map(sorted, grow(cost, cluster(cost, 1.6), off))) == [
         [0, 1, 2],
         [3],
     ]

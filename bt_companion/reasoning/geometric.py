@@ -46,8 +46,7 @@ from bt_companion.errors import ConfigError
 from bt_companion.model import Cell, Group, Scene
 from bt_companion.reasoning.backends import ProfileInfo, ReasonerBackend
 from bt_companion.reasoning.base import CellAnswer, GroupAnswer
-from bt_companion.reasoning.grouping import PartitionParams, cluster, pair_cost, pair_stats
-from bt_companion.reasoning.grouping import partition as partition_scene
+from bt_companion.reasoning.grouping import OnlinePartition, PartitionParams, cluster, pair_cost, pair_stats
 from bt_companion.settings import setting
 from bt_companion.space import InteractionSpace
 
@@ -182,29 +181,19 @@ class GeometricReasoner:
         # The last cell this reasoner answered and its offset from the group centroid in the
         # group's frame: the slot to keep when asked again with that cell as ``previous``.
         self._last: tuple[Cell, np.ndarray] | None = None
-        # The last scene partition: (scene time, the partition its hysteresis used, the answer).
-        self._last_partition: tuple[float, list[frozenset[int]] | None, list[frozenset[int]]] | None = None
+        self._online = OnlinePartition(self.partition_params)  # the scene partition's memory
 
     # --- partition ----------------------------------------------------------------
     def partition(self, scene: Scene) -> list[frozenset[int]]:
         """All tracks of the scene as disjoint groups (singletons included).
 
-        Successive calls are one online sequence: the answer to the last earlier scene (at most
-        the partition lookback ``window_s`` before) is the ``previous`` partition whose pairs
-        the hysteresis keeps linked more easily. A scene at the same time as the last one is
-        answered from the same previous partition, so asking twice gives the same answer; a
-        scene earlier than the last one (a new sequence) starts without memory.
+        Successive calls are one online sequence (:class:`~bt_companion.reasoning.grouping.OnlinePartition`):
+        the answer to the last earlier scene is the ``previous`` partition whose pairs the
+        hysteresis keeps linked more easily.
         """
-        previous = None
-        if self._last_partition is not None:
-            t_last, used, answer = self._last_partition
-            if scene.t == t_last:
-                previous = used
-            elif 0.0 < scene.t - t_last <= self.partition_params.window_s:
-                previous = answer
-        parts = partition_scene(scene, self.partition_params, previous)
-        self._last_partition = (scene.t, previous, parts)
-        return parts
+        if not scene.tracks:
+            return self._online(scene.t, [], None)
+        return self._online(scene.t, [tr.id for tr in scene.tracks], pair_stats(scene, self.partition_params))
 
     # --- companion group ------------------------------------------------------------
     def _companion_partition(self, window_s: float) -> PartitionParams:

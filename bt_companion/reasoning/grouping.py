@@ -43,11 +43,14 @@ from bt_companion.model import Scene, Track
 class PartitionParams:
     """Tunable thresholds of :func:`partition`; one set serves the sim and ETH/UCY alike.
 
-    The defaults are the one set scored by ``eval-groups`` on both seq_eth and seq_hotel,
-    chosen by a search over both sequences together (there is no held-out sequence, so the
-    scores are in-sample; the hysteresis, which only a caller that passes the previous
-    partition uses, is part of that set: without it these thresholds are worse on seq_eth
-    than the previous memoryless set). ``window_s`` is the lookback over each track's history (20 s,
+    How good they are, honestly (``benchmarks/fit_grouping.py``, G-MITRE F1 on the
+    ``eval-groups`` windows): fitted on seq_eth and scored on seq_hotel, 0.95; fitted on
+    seq_hotel and scored on seq_eth, 0.81 -- barely above the plain threshold detector's 0.81
+    there. seq_hotel holds almost only tight pairs (median spacing 0.69 m; 16 windows with a
+    triple, none larger), so nothing fitted on it alone learns seq_eth's looser and larger
+    groups (median 1.20 m; groups of up to 6). The defaults are the seq_eth fit with growing
+    from three people on; scored on the sequences they were chosen on (in-sample) they give
+    0.89 / 0.95. ``window_s`` is the lookback over each track's history (20 s,
     never past the scene's time: the whole co-presence of most pairs, which tells companions
     from people who happen to walk alongside for a moment; the companion logic replaces it
     with its own short windows). People standing still are not linked by default
@@ -70,7 +73,11 @@ class PartitionParams:
     Growing (see :func:`grow`): a cluster of ``k >= 2`` people absorbs a smaller cluster whose
     cheapest link to it is below ``min(grow_cost + grow_cost_per_member * (k - 2),
     grow_cost_max)`` and whose mean (capped) pair cost to it is below ``grow_mean_cost``;
-    ``grow_cost <= 1`` with ``grow_cost_per_member = 0`` turns growing off. Pairs of
+    ``grow_cost <= 1`` with ``grow_cost_per_member = 0`` turns growing off. By default a pair
+    does not grow (``grow_cost = 1``: its threshold is the strict one) and leniency starts at
+    three people: in a crowd, two strangers who happen to keep pace are a pair, and a lax
+    threshold from there chains the people around them into it (a synthetic crowd of 40
+    independent walkers gave groups of 4 with growing from pairs, none larger than 2 without). Pairs of
     people who are both standing (mean speed below ``standing_speed_mps``) compare by
     distance only, against ``standing_distance_m``, because their velocities are noise.
 
@@ -91,8 +98,8 @@ class PartitionParams:
     sample_period_s: float = 0.2
     velocity_baseline_s: float = 0.8
     distance_std_scale_m: float = 1.8
-    grow_cost: float = 1.2
-    grow_cost_per_member: float = 0.1
+    grow_cost: float = 1.0
+    grow_cost_per_member: float = 0.2
     grow_cost_max: float = 1.8
     grow_mean_cost: float = 1.6
     hysteresis: float = 0.2
@@ -341,12 +348,48 @@ def partition(
     params = params or PartitionParams()
     if not scene.tracks:
         return []
-    cost = partition_cost(pair_stats(scene, params), params)
-    ids = [tr.id for tr in scene.tracks]
+    return partition_from_stats(pair_stats(scene, params), [tr.id for tr in scene.tracks], params, previous)
+
+
+def partition_from_stats(
+    stats: PairStats, ids: list[int], params: PartitionParams, previous: Sequence[frozenset[int]] | None = None,
+) -> list[frozenset[int]]:
+    """:func:`partition` from pair statistics already computed (a fit reuses them for every parameter set)."""
+    cost = partition_cost(stats, params)
     if previous is not None:
         cost = apply_hysteresis(cost, ids, previous, params.hysteresis)
     parts = grow(cost, cluster(cost, params.merge_mean_cost), params)
     return [frozenset(ids[i] for i in grp) for grp in parts]
+
+
+class OnlinePartition:
+    """Scene partitions of one online sequence, each with the memory (hysteresis) of the last answer.
+
+    Why a class: the answer to the last earlier scene (at most the lookback ``window_s``
+    before) is the ``previous`` partition of the next one, so the partitions of a sequence
+    depend on the order they are asked in; a scene at the same time as the last one is
+    answered from the same previous partition (asking twice gives the same answer), and a
+    scene earlier than the last one (a new sequence) starts without memory. The geometric
+    reasoner keeps one; ``benchmarks/fit_grouping.py`` keeps one per parameter set, over pair
+    statistics it computed once.
+    """
+
+    def __init__(self, params: PartitionParams) -> None:
+        self.params = params
+        self._last: tuple[float, list[frozenset[int]] | None, list[frozenset[int]]] | None = None
+
+    def __call__(self, t: float, ids: list[int], stats: PairStats | None) -> list[frozenset[int]]:
+        """The partition of the scene at ``t`` of people ``ids`` (``stats``: their pair statistics; None if nobody)."""
+        previous = None
+        if self._last is not None:
+            t_last, used, answer = self._last
+            if t == t_last:
+                previous = used
+            elif 0.0 < t - t_last <= self.params.window_s:
+                previous = answer
+        parts = partition_from_stats(stats, ids, self.params, previous) if ids and stats is not None else []
+        self._last = (t, previous, parts)
+        return parts
 
 
 #: The plain threshold detector's limits (issue 11): the floor any grouping method must beat.
