@@ -252,14 +252,40 @@ def test_the_monitor_brakes_a_standing_command_when_a_fresh_frame_shows_someone_
     assert g.filter(cmd(0.8, 0.3), 0.0).vx == pytest.approx(0.8)
     g.observe(frame(0.1))
     assert g.monitor(0.1) is None  # nothing near: the standing command stays
-    g.observe(frame(0.1, tracks=[person(0.8, 0.0)]))
-    assert g.monitor(0.1) is None  # within reaction_s of the command: its own check allowed for this
+    g.observe(frame(0.05, tracks=[person(0.8, 0.0)]))
+    assert g.monitor(0.05) is None  # younger than reaction_s: the command's own check allows for this
     g.observe(frame(0.2, tracks=[person(0.8, 0.0)]))
     braked = g.monitor(0.2)
     assert braked is not None and approx(braked) == (0.0, 0.3, 0.0)  # only the sideways part is left
     assert g.events[-1].kind == "proximity" and g.events[-1].detail.startswith("monitor: ")
     assert approx(g.last_sent) == (0.0, 0.3, 0.0) and g.last_sent_t == 0.0  # the timeout counts from the tree
     assert g.monitor(0.3) is None  # already braked: nothing more to send
+
+
+def test_a_tree_commanding_at_the_instant_the_monitor_braked_is_not_held_back_by_the_brake():
+    g = gate(frame(0.0, vx=1.2))
+    for k in range(7):  # up to (1.2, 0.5) within the acceleration limit
+        g.observe(frame(0.1 * k, x=0.12 * k, vx=1.2))
+        g.filter(cmd(1.2, 0.5), 0.1 * k)
+        g.on_tick(0.1 * k)
+    assert approx(g.last_sent) == (1.2, 0.5, 0.0)
+    # someone ahead and to the left: the standing command closes on them, so the monitor brakes
+    g.observe(frame(0.7, x=0.84, vx=1.2, tracks=[person(1.84, 0.6)]))
+    braked = g.monitor(0.7)
+    assert braked is not None and braked.vx < 0.2
+    # the tree, at the same instant, steers right, away from them: its own check lets that pass,
+    # and the acceleration limit counts from 1.2 m/s (the base has not slowed yet), not from the brake
+    out = g.filter(cmd(1.2, -0.5), 0.7)
+    assert out.vx == pytest.approx(1.2) and out.vy == pytest.approx(-0.2)  # vy: a reversal, 0.2 a tick
+
+
+def test_a_person_walking_toward_the_robot_widens_the_stop_zone():
+    still = gate(frame(tracks=[person(1.4, 0.0)]), **NO_ACCEL)
+    assert still.filter(cmd(1.0), 0.0).vx == pytest.approx(1.0)  # 0.6 + 0.1 + 0.33 < 1.4
+    coming = gate(frame(tracks=[Track(id=1, t=0.0, x=1.4, y=0.0, vx=-1.2)]), **NO_ACCEL)
+    assert coming.filter(cmd(1.0), 0.0).is_zero()  # they walk 1.2 * 0.77 s more while it brakes
+    going = gate(frame(tracks=[Track(id=1, t=0.0, x=1.4, y=0.0, vx=1.2)]), **NO_ACCEL)
+    assert going.filter(cmd(1.0), 0.0).vx == pytest.approx(1.0)
 
 
 def test_the_monitor_zeroes_on_stale_data_and_on_timeout_but_marks_no_instant():

@@ -20,7 +20,8 @@ run config (``safety:``), never from the tree. Every command passes these rules,
    cut), obstacle points and tracks carried by the frame (a track whose estimate turned NaN is
    held on its last finite one, ``bt_companion.track_hold``). A point inside its stop radius
    (``point_radius_m``; ``person_radius_m`` for a track's centre) plus the braking distance
-   at the current closing speed makes the planar motion toward it removed: the robot may
+   at the current closing speed (plus, for a person walking toward the robot, how far they
+   come while it brakes) makes the planar motion toward it removed: the robot may
    only slide past or move away, and stops when no such motion is left.
 6. ``two_commanders``: several commands in one instant (one tick; without tick marks, one
    clock time) may only get more conservative: each axis keeps the smaller magnitude of the
@@ -236,6 +237,7 @@ class CommandGate:
         self._base = VelocityCommand.zero()
         self._base_t: float | None = None
         self._ticks = 0  # on_tick calls: an instant is the time between two of them
+        self._monitor_brake: tuple[float, VelocityCommand] | None = None  # (when, the command it braked)
         self._instant: tuple[int, float] | None = None
 
     # -- input -------------------------------------------------------------------------
@@ -310,6 +312,10 @@ class CommandGate:
         if not same_instant:
             self._instant = instant
             self._base, self._base_t = self._in_force(now), self.last_sent_t
+            if self._monitor_brake is not None and abs(self._monitor_brake[0] - now) <= _EPS:
+                # the monitor braked at this very instant: no time has passed for the base to slow
+                # down, so the acceleration limit counts from what it was doing before the brake
+                self._base = self._monitor_brake[1]
         out = cmd
         if not _finite(out):
             out = self._event(now, "non_finite", out, VelocityCommand.zero(), "a component is NaN or infinite")
@@ -340,8 +346,10 @@ class CommandGate:
         """The collision monitor: the standing command judged on the newest frame; what to send (else None).
 
         Call ``observe`` with a fresh frame first. Only ``timeout``, ``stale`` and
-        ``proximity`` run, the last only on a command older than ``reaction_s`` (the blind
-        time its own check already allowed for, so a tree on time is not braked twice). A
+        ``proximity`` run, the last only on a command at least ``reaction_s`` old (younger, it
+        is still within the blind time its own check allowed for). A tree that commands at
+        the instant the monitor braked is limited in acceleration from what the base was
+        doing before the brake (no time has passed for it to slow down). A
         monitor may stop or brake the robot, never speed it up; the send time stays the
         tree's, so ``command_timeout_s`` still counts from the tree's last command; and it
         marks no instant (``on_tick`` does), so it may run between two commands of one tick
@@ -356,12 +364,13 @@ class CommandGate:
         stale = self._staleness(now)
         if stale:
             out = self._event(now, "stale", standing, VelocityCommand.zero(), f"monitor: {stale}")
-        elif self.last_sent_t is not None and now - self.last_sent_t <= self.config.reaction_s + _EPS:
-            return None  # the command's own check covered this long (reaction_s is in its braking distance)
+        elif self.last_sent_t is not None and now - self.last_sent_t < self.config.reaction_s - _EPS:
+            return None  # the command's own check covers this long (reaction_s is in its braking distance)
         else:
             out = self._proximity(now, standing, who="monitor: ")
         if _same(out, standing):
             return None
+        self._monitor_brake = (now, standing)
         self.last_sent = out
         return out
 
@@ -472,17 +481,24 @@ class CommandGate:
         rel = np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]])  # body frame
         dist = np.hypot(rel[:, 0], rel[:, 1])
         fastest = max(float(np.hypot(*v)), math.hypot(robot.vx, robot.vy))  # the most any closing speed can be
-        near = dist < all_radii + fastest * cfg.reaction_s + fastest ** 2 / (2 * cfg.brake_decel_mps2)
+        stop_s = cfg.reaction_s + fastest / cfg.brake_decel_mps2  # the longest the robot takes to stand
+        walk = np.hypot(all_vels[:, 0], all_vels[:, 1])
+        near = dist < all_radii + fastest * cfg.reaction_s + fastest ** 2 / (2 * cfg.brake_decel_mps2) + walk * stop_s
         if not near.any():
             return cmd
         rel, dist, radii = rel[near], dist[near], all_radii[near]
         u = rel / np.maximum(dist, 1e-9)[:, None]
-        # a person walking away closes the gap slower: credit at most half their speed away
-        # (body frame), so a sudden stop of theirs is still covered by the braking distance
         pv = all_vels[near]
-        away = np.maximum(0.0, (c * pv[:, 0] + s * pv[:, 1]) * u[:, 0] + (-s * pv[:, 0] + c * pv[:, 1]) * u[:, 1])
+        along = (c * pv[:, 0] + s * pv[:, 1]) * u[:, 0] + (-s * pv[:, 0] + c * pv[:, 1]) * u[:, 1]  # body frame
+        # a person walking away closes the gap slower: credit at most half their speed away, so a
+        # sudden stop of theirs is still covered by the braking distance
+        away = np.maximum(0.0, along)
         closing = np.maximum(0.0, np.maximum(u @ v, u @ np.array([robot.vx, robot.vy])) - PERSON_AWAY_CREDIT * away)
-        zone = radii + closing * cfg.reaction_s + closing ** 2 / (2 * cfg.brake_decel_mps2)
+        # a person walking toward the robot comes closer while it brakes: the robot must stand
+        # before they arrive, or the contact is one it drove into
+        toward = np.maximum(0.0, -along)
+        zone = (radii + closing * cfg.reaction_s + closing ** 2 / (2 * cfg.brake_decel_mps2)
+                + toward * (cfg.reaction_s + closing / cfg.brake_decel_mps2))
         inside = dist < zone
         if not inside.any():
             return cmd
