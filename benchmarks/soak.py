@@ -7,6 +7,12 @@ scenarios and a set of faults, until ``--sim-minutes`` of sim time have passed. 
 latency (p50/p95 over the window's ticks), and at the end the change from the first window
 to the last: a leak or a slowdown shows as growth.
 
+Why a reference episode: each window holds a different mix of scenarios and faults, and a
+slow fault's ticks cost more whatever the process's age, so the mix's tick p95 moves from one
+window to the next without anything slowing down. At the end of every window the same
+episode runs again (``REFERENCE``: s1, no fault, seed 0, the same work each time); its tick
+p95 is the like-for-like figure, and the first-to-last change is reported on it.
+
     python benchmarks/soak.py                     # 60 sim minutes, 5-minute windows
     python benchmarks/soak.py --sim-minutes 10    # a shorter look
 """
@@ -28,6 +34,7 @@ import numpy as np
 from bt_companion.sim.runner import run_episode
 from bt_companion.sim.scenario import load_scenario
 
+REFERENCE = ("s1_baseline", 0, None)  # scenario, seed, faults: the same work at every window's end
 SCENARIOS = ("s1_baseline", "s2_obstacles", "s3_member_leaves", "s4_member_joins", "s5_formation_change")
 FAULT_DIR = Path(__file__).resolve().parent / "faults"
 
@@ -81,13 +88,14 @@ def main(argv: list[str] | None = None) -> int:
     p50s: list[float] = []
     p95s: list[float] = []
     windows: list[tuple[float, float, float, float, int]] = []
+    references: list[tuple[float, float]] = []  # the reference episode's tick p50, p95 at each window's end
     collisions_moving = 0
     wall0 = time.perf_counter()
     print(f"soak: {args.sim_minutes:g} sim minutes, windows of {args.window_minutes:g} min, "
           f"{len(SCENARIOS)} scenarios x {len(faults)} fault settings", flush=True)
     print("| window (sim min) | episodes | RSS MB (after malloc_trim) | tick p50 ms (median of episodes) | "
-          "tick p95 ms (median) |", flush=True)
-    print("|---|---|---|---|---|", flush=True)
+          "tick p95 ms (median) | reference episode tick p50 / p95 ms |", flush=True)
+    print("|---|---|---|---|---|---|", flush=True)
     while sim_t < total_s:
         scenario = SCENARIOS[episode % len(SCENARIOS)]
         fault = faults[(episode // len(SCENARIOS)) % len(faults)]
@@ -105,16 +113,23 @@ def main(argv: list[str] | None = None) -> int:
         p95s.append(float(result["tick_ms_p95"]))
         if sim_t >= window_end or sim_t >= total_s:
             p50, p95 = float(np.median(p50s)), float(np.median(p95s))
+            ref = run_one(*REFERENCE)  # not counted in sim time: a probe, the same every window
+            gc.collect()
+            trim_heap()
             windows.append((window_end / 60.0, rss_mb(), p50, p95, episode))
-            print(f"| {min(window_end, sim_t) / 60.0:.1f} | {episode} | {windows[-1][1]:.0f} | {p50:.2f} | {p95:.2f} |",
-                  flush=True)
+            references.append((float(ref["tick_ms_p50"]), float(ref["tick_ms_p95"])))
+            print(f"| {min(window_end, sim_t) / 60.0:.1f} | {episode} | {windows[-1][1]:.0f} | {p50:.2f} | {p95:.2f} | "
+                  f"{references[-1][0]:.2f} / {references[-1][1]:.2f} |", flush=True)
             p50s, p95s = [], []
             window_end += window_s
     first, last = windows[0], windows[-1]
+    ref_first, ref_last = references[0][1], references[-1][1]
     print(f"episodes {episode}, sim {sim_t / 60.0:.1f} min in {time.perf_counter() - wall0:.0f} s wall; "
           f"episodes with a collision while moving: {collisions_moving}")
     print(f"RSS first -> last window: {first[1]:.0f} -> {last[1]:.0f} MB ({100.0 * (last[1] / first[1] - 1):+.1f} %); "
-          f"tick p95 {first[3]:.2f} -> {last[3]:.2f} ms ({100.0 * (last[3] / first[3] - 1):+.1f} %)")
+          f"tick p95 of the mix {first[3]:.2f} -> {last[3]:.2f} ms ({100.0 * (last[3] / first[3] - 1):+.1f} %); "
+          f"of the reference episode {ref_first:.2f} -> {ref_last:.2f} ms "
+          f"({100.0 * (ref_last / ref_first - 1):+.1f} %)")
     return 0
 
 
