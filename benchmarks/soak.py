@@ -10,8 +10,9 @@ to the last: a leak or a slowdown shows as growth.
 Why a reference episode: each window holds a different mix of scenarios and faults, and a
 slow fault's ticks cost more whatever the process's age, so the mix's tick p95 moves from one
 window to the next without anything slowing down. At the end of every window the same
-episode runs again (``REFERENCE``: s1, no fault, seed 0, the same work each time); its tick
-p95 is the like-for-like figure, and the first-to-last change is reported on it.
+episode runs again (``REFERENCE``: s1, no fault, seed 0, the same work each time; the median
+of ``REFERENCE_RUNS`` runs); its tick p95 is the like-for-like figure, and the first-to-last
+change is reported on it.
 
     python benchmarks/soak.py                     # 60 sim minutes, 5-minute windows
     python benchmarks/soak.py --sim-minutes 10    # a shorter look
@@ -35,6 +36,7 @@ from bt_companion.sim.runner import run_episode
 from bt_companion.sim.scenario import load_scenario
 
 REFERENCE = ("s1_baseline", 0, None)  # scenario, seed, faults: the same work at every window's end
+REFERENCE_RUNS = 3
 SCENARIOS = ("s1_baseline", "s2_obstacles", "s3_member_leaves", "s4_member_joins", "s5_formation_change")
 FAULT_DIR = Path(__file__).resolve().parent / "faults"
 
@@ -113,11 +115,14 @@ def main(argv: list[str] | None = None) -> int:
         p95s.append(float(result["tick_ms_p95"]))
         if sim_t >= window_end or sim_t >= total_s:
             p50, p95 = float(np.median(p50s)), float(np.median(p95s))
-            ref = run_one(*REFERENCE)  # not counted in sim time: a probe, the same every window
+            # not counted in sim time: a probe, the same every window, run REFERENCE_RUNS times (the
+            # median), so one run slowed by another process on a shared machine does not read as drift
+            probes = [run_one(*REFERENCE) for _ in range(REFERENCE_RUNS)]
             gc.collect()
             trim_heap()
             windows.append((window_end / 60.0, rss_mb(), p50, p95, episode))
-            references.append((float(ref["tick_ms_p50"]), float(ref["tick_ms_p95"])))
+            references.append((float(np.median([r["tick_ms_p50"] for r in probes])),
+                               float(np.median([r["tick_ms_p95"] for r in probes]))))
             print(f"| {min(window_end, sim_t) / 60.0:.1f} | {episode} | {windows[-1][1]:.0f} | {p50:.2f} | {p95:.2f} | "
                   f"{references[-1][0]:.2f} / {references[-1][1]:.2f} |", flush=True)
             p50s, p95s = [], []
