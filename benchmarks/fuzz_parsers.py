@@ -202,35 +202,33 @@ def m_size(data: bytes, rng: random.Random) -> bytes | None:
     return data + line * max(1, target // max(1, len(line)))
 
 
-def m_yaml_node(data: bytes, rng: random.Random) -> bytes | None:
-    """Replace, delete or double one node of the parsed document, and write it back."""
+def _mutate_document(data: bytes, rng: random.Random, load: Callable[[str], Any],
+                     dump: Callable[[Any, random.Random], str]) -> bytes | None:
+    """Parse, replace, delete or double one node, write back; None where the input does not parse or dump."""
     if len(data) > 100_000:  # PyYAML takes seconds on a megabyte: leave big inputs to the text mutators
         return None
     try:
-        doc = yaml.safe_load(data.decode("utf-8"))
+        doc = load(data.decode("utf-8"))
     except Exception:
         return None
     doc = _mutate_tree(doc, rng)
     try:
-        text = yaml.safe_dump(doc, allow_unicode=True, default_flow_style=rng.choice([None, False, True]),
-                              sort_keys=False, width=rng.choice([80, 10**6]))
+        return dump(doc, rng).encode("utf-8", "surrogatepass")
     except Exception:
         return None
-    return text.encode("utf-8", "surrogatepass")
+
+
+def m_yaml_node(data: bytes, rng: random.Random) -> bytes | None:
+    """Replace, delete or double one node of the parsed YAML document, and write it back."""
+    return _mutate_document(data, rng, yaml.safe_load, lambda doc, r: yaml.safe_dump(
+        doc, allow_unicode=True, default_flow_style=r.choice([None, False, True]), sort_keys=False,
+        width=r.choice([80, 10**6])))
 
 
 def m_json_node(data: bytes, rng: random.Random) -> bytes | None:
-    if len(data) > 100_000:
-        return None
-    try:
-        doc = json.loads(data.decode("utf-8"))
-    except Exception:
-        return None
-    doc = _mutate_tree(doc, rng)
-    try:
-        return json.dumps(doc, allow_nan=True, ensure_ascii=rng.random() < 0.5).encode("utf-8", "surrogatepass")
-    except Exception:
-        return None
+    """The same for a JSON document."""
+    return _mutate_document(data, rng, json.loads,
+                            lambda doc, r: json.dumps(doc, allow_nan=True, ensure_ascii=r.random() < 0.5))
 
 
 def m_json_text(data: bytes, rng: random.Random) -> bytes | None:

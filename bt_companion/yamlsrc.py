@@ -177,6 +177,11 @@ def _build(node: yaml.Node, path: Path, seen: set[int] | None = None) -> Any:
 
 def load_yaml(path: str | Path) -> Any:
     """Parse ``path`` into YamlMap/YamlList/scalars; a syntax error names file and line."""
+    return parse_yaml(read_yaml_text(path), Path(path))
+
+
+def read_yaml_text(path: str | Path) -> str:
+    """A YAML file's text, read bounded (``MAX_YAML_BYTES``); a read or decoding error names file and line."""
     path = Path(path)
     try:
         with path.open("rb") as fh:  # bounded read: a device or a huge file must not be read whole
@@ -189,7 +194,7 @@ def load_yaml(path: str | Path) -> Any:
     except UnicodeDecodeError as exc:
         line = exc.object.count(b"\n", 0, exc.start) + 1
         raise YamlSourceError(f"{path}:{line}: not UTF-8 text ({exc.reason})") from None
-    return parse_yaml(text, path)
+    return text
 
 
 def parse_yaml(text: str, path: str | Path = "<string>") -> Any:

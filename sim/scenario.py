@@ -34,7 +34,7 @@ import numpy as np
 import yaml
 
 from bt_companion.errors import UserError
-from bt_companion.yamlsrc import MAX_YAML_BYTES, YamlSourceError, compose_yaml, construct_scalar
+from bt_companion.yamlsrc import YamlSourceError, compose_yaml, construct_scalar, read_yaml_text
 
 FORMAT = "bt_companion.scenario/1"
 COMPANION = "companion"
@@ -483,18 +483,7 @@ def resolve_scenario(name_or_path: str) -> Path:
 def load_scenario(name_or_path: str) -> Scenario:
     """Load and validate a scenario by name (sim/scenarios/) or by path."""
     path = resolve_scenario(name_or_path)
-    try:
-        with path.open("rb") as fh:  # bounded read: a device or a huge file is not read whole
-            data = fh.read(MAX_YAML_BYTES + 1)
-    except OSError as exc:
-        raise UserError(f"cannot read scenario {path}: {exc.strerror or exc}") from None
-    if len(data) > MAX_YAML_BYTES:
-        raise UserError(f"{path}: over the {MAX_YAML_BYTES} byte limit of a scenario file")
-    try:
-        text = data.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        line = data.count(b"\n", 0, exc.start) + 1
-        raise UserError(f"{path}:{line}: not UTF-8 text ({exc.reason})") from None
+    text = read_yaml_text(path)
     return parse_scenario(text, str(path))
 
 

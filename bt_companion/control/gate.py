@@ -229,6 +229,7 @@ class CommandGate:
         self._frozen_pose: tuple[float, float, float] | None = None
         self._frozen_t = -math.inf
         self._scan_key: tuple[int, float | None] | None = None
+        self._blocks_key: tuple[Any, ...] | None = None  # the last tracks and obstacles remembered, and when
         self._track_hold = FiniteTrackHold()  # a track whose estimate broke is still someone: held, not dropped
         # (read time, odom points (K, 2), stop radius of each) of the frames within memory_s
         # (t, points (K, 2) odom, stop radii (K,), velocities (K, 2): a person's, zero for points)
@@ -259,6 +260,11 @@ class CommandGate:
                 self._scan_key = key
                 pts = self._scan_to_odom(frame)
                 self._memory.append((t, pts, np.full(len(pts), cfg.point_radius_m), np.zeros((len(pts), 2))))
+        instant = (t, frame.robot.t, frame.points_t, id(frame.obstacles) if frame.obstacles is not None else None,
+                   tuple((tr.id, tr.x, tr.y, tr.vx, tr.vy) for tr in frame.tracks or ()))
+        if instant == self._blocks_key:
+            return  # the same data read again this instant (the tree and the monitor): remembered once
+        self._blocks_key = instant
         blocks: list[np.ndarray] = []
         radii: list[np.ndarray] = []
         vels: list[np.ndarray] = []
