@@ -28,9 +28,10 @@ from collections import Counter
 from pathlib import Path
 from typing import Any
 
+from bt_companion.sim.bench import PAPER_SCENARIOS
+
 ROOT = Path(__file__).resolve().parent
 FAULTS_DIR = ROOT / "faults"
-PAPER_SCENARIOS = ("s1_baseline", "s2_obstacles", "s3_member_leaves", "s4_member_joins", "s5_formation_change")
 VLM_LIKE = {"reasoners": {"vlm": {"backend": "geometric", "latency": {"paper": "gemini-2.5-flash-lite"},
                                   "deadline_s": 6.0}}}
 ROWS = (  # (label, fault file stem or None)

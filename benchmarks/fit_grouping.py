@@ -33,6 +33,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from bt_companion.errors import UserError
 from bt_companion.model import Scene
 from bt_companion.reasoning.ethucy import read_groups, read_obsmat
@@ -160,6 +162,13 @@ def main(argv: list[str] | None = None) -> int:
         other = next(s for s in SEQUENCES if s != fit_on)
         fits[fit_on] = {"params": points[best], "in_sample": scores[best][fit_on], "scored_on": other,
                         "cross": scores[best][other]}
+    # how much does the fit sequence pin the other's score down? Every set within TOLERANCE of the
+    # fit's best is as good a fit there; their range on the other sequence is what that fit cannot tell
+    for fit_on, f in fits.items():
+        near = [scores[i][f["scored_on"]] for i in range(len(points))
+                if scores[i][fit_on] >= f["in_sample"] - TOLERANCE]
+        f["near_best_sets"] = len(near)
+        f["near_best_cross_range"] = [min(near), float(np.median(near)), max(near)]
     joint = max(range(len(points)), key=lambda i: scores[i][SEQUENCES[0]] + scores[i][SEQUENCES[1]])
     # the defaults are chosen on both sequences: on each, how far above the honest figure (the fit on
     # the other sequence, scored here) do they score? More than TOLERANCE is in-sample gain
@@ -171,6 +180,11 @@ def main(argv: list[str] | None = None) -> int:
     for fit_on, f in fits.items():
         lines.append(f"| {fit_on} | {f['scored_on']} | {f['cross']:.3f} | {threshold[f['scored_on']]:.3f} | "
                      f"{floor[f['scored_on']]:.3f} |")
+    lines += ["", f"sets within {TOLERANCE:g} of the fit's best (as good a fit), scored on the other sequence:"]
+    for fit_on, f in fits.items():
+        lo, med, hi = f["near_best_cross_range"]
+        lines.append(f"  fitted on {fit_on}: {f['near_best_sets']} sets, {f['scored_on']} F1 {lo:.3f} .. {hi:.3f} "
+                     f"(median {med:.3f})")
     lines += ["", "in-sample (fitted and scored on the same sequence)",
               "| sequence | fitted set | joint fit (both) | shipped defaults | threshold | singletons |",
               "|---|---|---|---|---|---|"]

@@ -19,6 +19,8 @@ from typing import Any
 import cv2
 import numpy as np
 
+from bt_companion.sim.metrics import FAILURE_LABELS
+
 #: Columns of results.csv: the episode's identity, then the contract's metrics.
 CSV_FIELDS = ("method", "scenario", "seed", "perception", "success", "collision", "comfortable_distance_m",
               "min_member_distance_m", "intimate_intrusion_s", "lag_max_s", "group_id_accuracy",
@@ -84,6 +86,62 @@ def write_csv(path: Path, results: Iterable[dict[str, Any]]) -> None:
             writer.writerow({k: _cell(r.get(k)) for k in CSV_FIELDS})
 
 
+#: What makes two episodes the same episode, for resuming a bench: a results.csv row with this key is not re-run.
+RESUME_KEY = ("method", "scenario", "seed", "perception", "faults_file")
+
+
+def episode_key(row: dict[str, Any]) -> tuple[str, ...]:
+    """An episode's identity as text, equal for a fresh result and its row read back from results.csv."""
+    return tuple("" if row.get(k) is None else str(row.get(k)) for k in RESUME_KEY)
+
+
+def read_csv(path: Path) -> list[dict[str, Any]]:
+    """The rows of an earlier bench's results.csv, to resume it; a file that is not one is an error.
+
+    Rows come back as text (``failure_labels`` as ``a;b``), which ``aggregate`` and
+    ``label_counts`` take as they take fresh results. A row that lacks a key column or has
+    a seed that is not a number is an error naming the line, so a resumed bench never
+    silently re-runs or drops episodes because their rows were damaged.
+    """
+    from bt_companion.errors import UserError
+
+    try:
+        with path.open(newline="", encoding="utf-8") as f:
+            reader = csv.DictReader(f)
+            missing = [k for k in RESUME_KEY if k not in (reader.fieldnames or [])]
+            if missing:
+                raise UserError(f"{path}:1: not a bench results.csv (no column {', '.join(missing)}); "
+                                f"use another -o folder or remove the file")
+            rows = []
+            for row in reader:
+                if None in row or not str(row.get("seed", "")).isdigit() or not row.get("method"):
+                    raise UserError(f"{path}:{reader.line_num}: damaged row (seed {row.get('seed')!r}, "
+                                    f"method {row.get('method')!r}); fix or remove it to resume")
+                rows.append(dict(row))
+            return rows
+    except UnicodeDecodeError as exc:
+        raise UserError(f"{path}: not a text results.csv ({exc.reason})") from None
+
+
+class CsvAppender:
+    """results.csv written a row at a time as episodes finish, so a bench that stops can be resumed."""
+
+    def __init__(self, path: Path) -> None:
+        new = not path.exists() or path.stat().st_size == 0
+        self._file = path.open("a", newline="", encoding="utf-8")
+        self._writer = csv.DictWriter(self._file, fieldnames=CSV_FIELDS, extrasaction="ignore")
+        if new:
+            self._writer.writeheader()
+            self._file.flush()
+
+    def add(self, result: dict[str, Any]) -> None:
+        self._writer.writerow({k: _cell(result.get(k)) for k in CSV_FIELDS})
+        self._file.flush()
+
+    def close(self) -> None:
+        self._file.close()
+
+
 def _cell(value: Any) -> Any:
     """A CSV cell: a list (``failure_labels``) as ``a;b``."""
     return ";".join(map(str, value)) if isinstance(value, (list, tuple)) else value
@@ -131,6 +189,145 @@ def run_parallel(jobs: Sequence[dict[str, Any]], workers: int,
             if on_result is not None:
                 on_result(index, result)
     return [r for r in out if r is not None]
+
+#: Every method ``bench`` runs by default: the companion, its ablations, the paper's baselines and ours.
+DEFAULT_METHODS = ("companion", "companion_fixed_cell", "companion_no_group_detection", "companion_no_space",
+                   "companion_no_cbf", "mppi_follow", "esfm", "pp", "follow_nearest")
+#: The paper's scenarios, in its column order.
+PAPER_SCENARIOS = ("s1_baseline", "s2_obstacles", "s3_member_leaves", "s4_member_joins", "s5_formation_change")
+
+
+@dataclass(frozen=True)
+class PaperRow:
+    """One row of the paper's tables: its name there and (SR %, CR %, CD mean, CD std) per scenario."""
+
+    label: str
+    cells: tuple[tuple[float, float, float, float], ...]
+
+    def text(self, scenario: str) -> str:
+        if scenario not in PAPER_SCENARIOS:
+            return "-"
+        sr, cr, cd, sd = self.cells[PAPER_SCENARIOS.index(scenario)]
+        return f"{sr:.0f} / {cr:.0f} / {cd:.2f} ± {sd:.2f}"
+
+
+#: Vu & Liu, Table I (comparison) and Table II (ablation), 20 runs a cell, keyed by our method
+#: (tree) name. The paper's CD is the mean robot-member distance, as ours.
+PAPER_ROWS: dict[str, PaperRow] = {
+    "mppi_follow": PaperRow("MPPI", ((100, 0, 0.75, 0.07), (20, 80, 0.51, 0.14), (0, 0, 2.31, 0.12),
+                                     (50, 40, 0.59, 0.16), (30, 70, 0.41, 0.13))),
+    "esfm": PaperRow("ESFM", ((100, 0, 0.81, 0.13), (30, 60, 0.62, 0.17), (10, 0, 2.97, 0.27),
+                              (35, 60, 0.52, 0.15), (0, 85, 0.45, 0.07))),
+    "pp": PaperRow("PP", ((100, 0, 1.34, 0.27), (75, 10, 1.71, 0.35), (55, 0, 1.67, 0.23),
+                          (60, 35, 1.03, 0.25), (65, 30, 1.34, 0.21))),
+    "companion": PaperRow("Proposed", ((100, 0, 1.10, 0.04), (80, 10, 1.05, 0.06), (90, 0, 1.07, 0.09),
+                                       (85, 0, 1.03, 0.07), (95, 5, 0.87, 0.11))),
+    "companion_no_group_detection": PaperRow("w/o VLM group detection", (
+        (100, 0, 1.07, 0.07), (80, 0, 1.10, 0.09), (30, 20, 2.10, 0.14), (85, 10, 1.11, 0.09), (90, 10, 1.06, 0.06))),
+    "companion_fixed_cell": PaperRow("w/o VLM for companion", (
+        (100, 0, 1.03, 0.09), (20, 80, 1.07, 0.06), (0, 0, 2.51, 0.17), (60, 40, 1.06, 0.06), (0, 0, 1.20, 0.09))),
+    "companion_no_space": PaperRow("w/o interactive space", (
+        (10, 60, 2.09, 0.13), (0, 100, 2.20, 0.19), (0, 100, 1.76, 0.13), (0, 100, 3.50, 0.34), (0, 100, 1.48, 0.11))),
+}
+#: The paper's two tables: (title, the methods in its row order).
+PAPER_TABLES = (
+    ("Table I: comparison with the baselines", ("mppi_follow", "esfm", "pp", "companion")),
+    ("Table II: ablations", ("companion", "companion_no_group_detection", "companion_fixed_cell",
+                             "companion_no_space", "companion_no_cbf")),
+)
+
+
+def paper_layout(stats: dict[tuple[str, str], CellStats], methods: Sequence[str], scenarios: Sequence[str]) -> str:
+    """results.md's tables: the paper's Tables I and II with its numbers under ours, then the rest.
+
+    A method of ours sits in the table the paper has it in, with the paper's row right under it
+    ("paper: NAME"), so each cell can be read against its counterpart; methods that are in
+    neither table (follow_nearest, your own trees) come in a last table of their own.
+    """
+    blocks: list[str] = []
+    placed: set[str] = set()
+    for title, rows in PAPER_TABLES:
+        present = [m for m in rows if m in methods]
+        if not present:
+            continue
+        lines = [f"### {title}", "", "| method | " + " | ".join(scenarios) + " |", "|---|" + "---|" * len(scenarios)]
+        for m in present:
+            lines.append(f"| {m} | " + " | ".join(_cell_text(stats, m, s) for s in scenarios) + " |")
+            if m in PAPER_ROWS:
+                row = PAPER_ROWS[m]
+                lines.append(f"| *paper: {row.label}* | " + " | ".join(f"*{row.text(s)}*" for s in scenarios) + " |")
+            placed.add(m)
+        blocks.append("\n".join(lines))
+    rest = [m for m in methods if m not in placed]
+    if rest:
+        blocks.append("### Other methods\n\n" + markdown_table(stats, rest, scenarios).rsplit("\n\n", 1)[0])
+    blocks.append("Each cell: SR % / CR % / CD m (mean ± std over seeds); *paper* rows are Vu & Liu's "
+                  "Tables I and II (20 runs each, on their robot and scenarios).")
+    return "\n\n".join(blocks)
+
+
+def _cell_text(stats: dict[tuple[str, str], CellStats], method: str, scenario: str) -> str:
+    cell = stats.get((method, scenario))
+    return cell.text() if cell is not None else "-"
+
+
+def label_counts(results: Iterable[dict[str, Any]]) -> dict[tuple[str, str], dict[str, int]]:
+    """(method, scenario) -> how many episodes carry each failure label (results.csv's ``a;b`` or a list)."""
+    out: dict[tuple[str, str], dict[str, int]] = {}
+    for r in results:
+        counts = out.setdefault((str(r["method"]), str(r["scenario"])), {})
+        raw = r.get("failure_labels") or []
+        labels = raw.split(";") if isinstance(raw, str) else list(raw)
+        for label in labels:
+            if label:
+                counts[label] = counts.get(label, 0) + 1
+    return out
+
+
+def labels_table(counts: dict[tuple[str, str], dict[str, int]], stats: dict[tuple[str, str], CellStats],
+                 methods: Sequence[str], scenarios: Sequence[str]) -> str:
+    """Failure labels per method and scenario: ``label n/N`` for each label some episode carries."""
+    lines = ["### Failure labels (episodes with each label / episodes)", "",
+             "| method | " + " | ".join(scenarios) + " |", "|---|" + "---|" * len(scenarios)]
+    for m in methods:
+        cells = []
+        for s in scenarios:
+            if (m, s) not in stats:
+                cells.append("-")
+                continue
+            n = stats[(m, s)].episodes
+            found = counts.get((m, s), {})
+            cells.append(", ".join(f"{label} {found[label]}/{n}" for label in FAILURE_LABELS if label in found)
+                         or "none")
+        lines.append(f"| {m} | " + " | ".join(cells) + " |")
+    lines += ["", "Labels are computed from the trajectories (`sim/metrics.py`): `followed_leaver` ended nearer a "
+                  "person who left than any remaining member; `lost_group` the believed group stopped matching; "
+                  "`hit_newcomer` touched a person who joined; `intruded` inside the group's hull or within "
+                  "0.45 m of a member; `lagged` the lag rule fired; `collided` any contact."]
+    return "\n".join(lines)
+
+
+def side_by_side(path: Path, plots: Sequence[tuple[str, Path]], columns: int = 2, width_px: int = 900) -> None:
+    """The methods' top-down plots of one episode, tiled ``columns`` wide, each captioned with its method."""
+    tiles = []
+    for method, plot in plots:
+        img = cv2.imread(str(plot))
+        if img is None:
+            raise OSError(f"could not read {plot}")
+        scale = width_px / img.shape[1]
+        img = cv2.resize(img, (width_px, max(1, round(img.shape[0] * scale))), interpolation=cv2.INTER_AREA)
+        caption = np.full((34, width_px, 3), 255, np.uint8)
+        cv2.putText(caption, method, (10, 25), cv2.FONT_HERSHEY_SIMPLEX, 0.8, (0, 0, 0), 2, cv2.LINE_AA)
+        tiles.append(np.vstack([caption, img]))
+    if not tiles:
+        return
+    height = max(t.shape[0] for t in tiles)
+    tiles = [np.vstack([t, np.full((height - t.shape[0], width_px, 3), 255, np.uint8)]) for t in tiles]
+    while len(tiles) % columns:
+        tiles.append(np.full((height, width_px, 3), 255, np.uint8))
+    rows = [np.hstack(tiles[i:i + columns]) for i in range(0, len(tiles), columns)]
+    if not cv2.imwrite(str(path), np.vstack(rows)):
+        raise OSError(f"could not write {path}")
 
 
 _COLOURS = [(180, 119, 31), (14, 127, 255), (44, 160, 44), (40, 39, 214), (189, 103, 148), (75, 86, 140)]
