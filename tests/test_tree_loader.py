@@ -258,3 +258,9 @@ def test_installed_tree_by_name_is_found():
     assert load_tree("companion").name == "Companion"
     with pytest.raises(UserError, match="no installed tree 'companoin' \\(did you mean 'companion'\\?\\)"):
         load_tree("companoin")
+
+
+def test_a_folder_named_like_a_tree_does_not_hide_the_installed_tree(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "companion").mkdir()  # e.g. `bench -o companion` run from here
+    assert load_tree("companion").name == "Companion"

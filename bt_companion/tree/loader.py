@@ -129,7 +129,7 @@ class _Pending:
 def find_tree_file(source: str | Path) -> Path:
     """A path as given, or a tree name looked up among the installed trees (``trees/NAME.yaml``)."""
     path = Path(source)
-    if path.exists():
+    if path.is_file():  # a folder named like a tree (a bench -o DIR, say) must not hide it
         return path
     name = str(source)
     if "/" not in name and "\\" not in name:
