@@ -27,7 +27,7 @@ CSV_FIELDS = ("method", "scenario", "seed", "perception", "success", "collision"
               "membership_change_delay_s", "reasoner_calls", "reasoner_latency_s", "fallback_s",
               "tick_ms_p50", "tick_ms_p95", "real_time_factor", "min_person_distance_m", "stranger_intrusion_s",
               "collisions_moving", "collisions_at_rest", "gate_interventions", "failure_labels", "stale_stop_s",
-              "command_limit_violations", "faults_file")
+              "command_limit_violations", "faults_file", "newcomers_excluded")
 
 
 @dataclass(frozen=True)
@@ -271,6 +271,13 @@ def _cell_text(stats: dict[tuple[str, str], CellStats], method: str, scenario: s
     return cell.text() if cell is not None else "-"
 
 
+#: The table's extra label: a person who joined was never taken into the believed group
+#: (``newcomers_excluded`` > 0), the newcomer handled as an obstacle.
+NEWCOMER_AS_OBSTACLE = "newcomer_as_obstacle"
+_AFTER = FAILURE_LABELS.index("hit_newcomer") + 1
+_TABLE_LABELS = (*FAILURE_LABELS[:_AFTER], NEWCOMER_AS_OBSTACLE, *FAILURE_LABELS[_AFTER:])
+
+
 def label_counts(results: Iterable[dict[str, Any]]) -> dict[tuple[str, str], dict[str, int]]:
     """(method, scenario) -> how many episodes carry each failure label (results.csv's ``a;b`` or a list)."""
     out: dict[tuple[str, str], dict[str, int]] = {}
@@ -278,6 +285,9 @@ def label_counts(results: Iterable[dict[str, Any]]) -> dict[tuple[str, str], dic
         counts = out.setdefault((str(r["method"]), str(r["scenario"])), {})
         raw = r.get("failure_labels") or []
         labels = raw.split(";") if isinstance(raw, str) else list(raw)
+        excluded = r.get("newcomers_excluded")
+        if excluded not in (None, "") and float(excluded) > 0:
+            labels.append(NEWCOMER_AS_OBSTACLE)  # from the metric of that name, not a contract label
         for label in labels:
             if label:
                 counts[label] = counts.get(label, 0) + 1
@@ -297,12 +307,13 @@ def labels_table(counts: dict[tuple[str, str], dict[str, int]], stats: dict[tupl
                 continue
             n = stats[(m, s)].episodes
             found = counts.get((m, s), {})
-            cells.append(", ".join(f"{label} {found[label]}/{n}" for label in FAILURE_LABELS if label in found)
+            cells.append(", ".join(f"{label} {found[label]}/{n}" for label in _TABLE_LABELS if label in found)
                          or "none")
         lines.append(f"| {m} | " + " | ".join(cells) + " |")
     lines += ["", "Labels are computed from the trajectories (`sim/metrics.py`): `followed_leaver` ended nearer a "
                   "person who left than any remaining member; `lost_group` the believed group stopped matching; "
-                  "`hit_newcomer` touched a person who joined; `intruded` inside the group's hull or within "
+                  "`hit_newcomer` touched a person who joined; `newcomer_as_obstacle` never took a person who "
+                  "joined into its believed group (`newcomers_excluded`); `intruded` inside the group's hull or within "
                   "0.45 m of a member; `lagged` the lag rule fired; `collided` any contact."]
     return "\n".join(lines)
 

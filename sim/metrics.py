@@ -50,6 +50,9 @@ Safety invariants, checked every physics step (contract keys added by issue 10):
   centre inside the convex hull of the current members -- for two members, within 0.45 m of
   the segment between them -- or within 0.45 m of a member; ``group_intrusion_s``, extension,
   is the total time), ``lagged`` (the lag failure fired) and ``collided`` (any collision).
+- ``newcomers_excluded`` (extension): how many people who ``join`` the group were never taken
+  into the tree's believed ``/group`` for good (their last unbroken run of agreement never
+  started): the newcomer handled as an obstacle; null when the tree reports no belief.
 """
 
 from __future__ import annotations
@@ -206,25 +209,40 @@ class EpisodeMetrics:
         """Mean delay over ``events`` (t, person, kind) and how many were never picked up."""
         if not events or not any(b.believed is not None for b in self.beliefs):
             return None, 0
-        delays: list[float] = []
-        missed = 0
+        outcome = self._event_delays(events)
+        delays = [d for d in outcome if d is not None]
+        return (float(np.mean(delays)) if delays else None), len(outcome) - len(delays)
+
+    def _event_delays(self, events: list[tuple[float, int, str]]) -> list[float | None]:
+        """Per event: when the belief started agreeing with it for good (s after it), None if never.
+
+        "For good" is the last unbroken run of agreement before that person's next event (or
+        the end), so a belief that flickers in and out again only counts from its final settling.
+        """
+        out: list[float | None] = []
         for k, (te, pid, kind) in enumerate(events):
             later = [e[0] for e in events[k + 1:] if e[1] == pid]
             t_end = later[0] if later else math.inf
             want_in = kind == "joins"
-            window = [b for b in self.beliefs if b.t < t_end]
             agreed_from: float | None = None  # start of the last unbroken run of agreement
-            for b in window:
+            for b in self.beliefs:
+                if b.t >= t_end:
+                    break
                 if b.believed is not None and ((pid in b.believed) == want_in):
                     if agreed_from is None:
                         agreed_from = b.t
                 else:
                     agreed_from = None
-            if agreed_from is None:
-                missed += 1
-            else:
-                delays.append(max(0.0, agreed_from - te))
-        return (float(np.mean(delays)) if delays else None), missed
+            out.append(None if agreed_from is None else max(0.0, agreed_from - te))
+        return out
+
+    def newcomers_excluded(self, events: list[tuple[float, int, str]]) -> int | None:
+        """How many people who ``join`` the group the belief never took in for good: the newcomer
+        handled as an obstacle, not a member (the paper's failure of all three baselines in S4).
+        None when the tree reports no belief."""
+        if not any(b.believed is not None for b in self.beliefs):
+            return None
+        return sum(d is None for d, e in zip(self._event_delays(events), events, strict=True) if e[2] == "joins")
 
     def belief_lost(self) -> bool:
         """The tree's belief (if it reports one) named no true member over the last ``lag_limit_s``."""
@@ -278,6 +296,7 @@ class EpisodeMetrics:
             "group_intrusion_s": _round(self.group_intrusion_s),
             "stale_stop_s": _round(max(self.stale_stops)) if self.stale_stops else None,
             "stale_s": _round(self.stale_s),
+            "newcomers_excluded": self.newcomers_excluded(events),
         }
 
 

@@ -6,10 +6,9 @@ import csv
 import math
 
 import cv2
-
-from bt_companion.cli import main
 import numpy as np
 
+from bt_companion.cli import main
 from bt_companion.sim.bench import (
     PAPER_ROWS,
     aggregate,
@@ -68,9 +67,11 @@ def test_failure_labels_are_counted_per_cell_from_csv_text_or_lists():
     results = [{**_r("pp", "s3", False, False, 2.0), "failure_labels": "followed_leaver;lagged"},
                {**_r("pp", "s3", False, False, 2.0), "failure_labels": ["lagged"]},
                {**_r("pp", "s3", True, False, 1.0), "failure_labels": ""},
-               {**_r("companion", "s3", True, False, 1.0), "failure_labels": []}]
+               {**_r("companion", "s3", True, False, 1.0), "failure_labels": [], "newcomers_excluded": "0"},
+               {**_r("esfm", "s4", True, False, 1.0), "failure_labels": "", "newcomers_excluded": "1"}]
     counts = label_counts(results)
     assert counts[("pp", "s3")] == {"followed_leaver": 1, "lagged": 2}
+    assert counts[("esfm", "s4")] == {"newcomer_as_obstacle": 1} and not counts[("companion", "s3")]
     table = labels_table(counts, aggregate(results), ["pp", "companion", "esfm"], ["s3"])
     assert "| pp | followed_leaver 1/3, lagged 2/3 |" in table
     assert "| companion | none |" in table and "| esfm | - |" in table

@@ -88,6 +88,19 @@ def test_membership_change_delay():
     assert m.membership_delays([]) == (None, 0)
 
 
+
+def test_a_newcomer_never_taken_in_is_counted_as_handled_like_an_obstacle():
+    m = EpisodeMetrics()
+    assert m.newcomers_excluded([(3.0, 4, "joins")]) is None  # no belief reported: nothing to judge
+    for k in range(100):  # 4 joins at t = 3 s and leaves again at t = 8 s; 5 joins at t = 4 s
+        t = k * 0.1
+        believed = frozenset({1, 2}) | (frozenset({5}) if t >= 6.0 else frozenset())
+        m.add_belief(t, believed, frozenset({1, 2}))
+    events = [(3.0, 4, "joins"), (4.0, 5, "joins"), (8.0, 4, "leaves")]
+    assert m.newcomers_excluded(events) == 1  # 4 was never believed while a member; 5 was, from 6 s
+    assert m.membership_delays(events) == (pytest.approx((2.0 + 0.0) / 2), 1)  # 5 after 2 s, 4's leave at once
+    assert m.result(events)["newcomers_excluded"] == 1
+
 # -- safety invariants (issue 10) ---------------------------------------------------------------
 def step(m: EpisodeMetrics, robot, members, others=(), leavers=(), contacts=(), speed=0.0, age=None,
          zero=True, dt=0.05):
