@@ -34,7 +34,7 @@ install: $(VENV)/.installed-test
 
 run: install-run
 	mkdir -p runs
-	$(BIN)/bt-companion sim --scenario $(SCENARIO) --tree $(TREE) --seed $(SEED) --record runs/$(SCENARIO)
+	$(BIN)/bt-companion sim --scenario $(SCENARIO) --tree $(TREE) --seed $(SEED) --perception lidar --record runs/$(SCENARIO)
 
 test: install
 	$(BIN)/ruff check .

@@ -10,9 +10,22 @@ produces, in DIR:
   time, dots with times every 5 s, the robot's path and footprints, obstacles, a legend and
   the episode's key metrics;
 - ``video.mp4``: the episode rendered top-down at 10 frames per sim second (real time), a
-  26 m x 14 m window following the robot, with 3 s trails, IDs, the believed group ringed
-  in green and (lidar mode) the scan's non-ground returns as green dots;
+  26 m x 14 m window following the robot, with 3 s trails and IDs of the truth and, with
+  it, what the robot believed at that instant (``render.Beliefs``): the scan's non-ground
+  returns (lidar mode), the tracks with their IDs, the believed group's hull, the
+  interaction-space grid (free, unsafe, blocked, the chosen cell) and the MPPI predicted
+  path; a legend under the status line names the layers the tree produced;
 - ``metrics.json``: the episode's result.
+
+The beliefs are read from the tree's blackboard after every tick (``note_tree``, a post-tick
+hook of the runtime): ``/tracks``, ``/group``, ``/space``, ``/cell``, ``/goal`` and
+``/best_trajectory``, each drawn only when present, of the expected type and stamped within
+``FRESH_S`` of the tick (a branch that stopped running leaves its last values on the
+blackboard; they are not what the robot believes now). A tree that writes none of them
+(a baseline) gets the truth only; one that writes ``/group`` but never ``/tracks`` gets green
+rings around the true people the runner matched its group to. They are in odom, mapped to the world with the robot's
+true world-to-odom map at the tick, so odometry drift shows as beliefs sliding off the
+truth. A tick's beliefs go with the frame of the same instant (the scan they were made from).
 """
 
 from __future__ import annotations
@@ -20,22 +33,91 @@ from __future__ import annotations
 import csv
 import json
 import math
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import cv2
 import numpy as np
 
 from bt_companion.errors import UserError
-from bt_companion.sim.render import ROBOT_COLOUR, TopDown, person_colour, put_lines
+from bt_companion.model import Cell, Goal, Group, Track
+from bt_companion.sim.render import (
+    ROBOT_COLOUR,
+    Beliefs,
+    SpaceLayer,
+    TopDown,
+    draw_beliefs_over,
+    draw_beliefs_under,
+    legend_strip,
+    person_colour,
+    put_lines,
+)
 from bt_companion.sim.scenario import COMPANION
 from bt_companion.sim.simulation import Simulation
+from bt_companion.space import InteractionSpace
+
+if TYPE_CHECKING:
+    from bt_companion.tree.runtime import Runtime
 
 MARK_EVERY_S = 5.0
 MAX_SCAN_POINTS = 2500
 VIDEO_PX_PER_M = 40.0
 VIDEO_WINDOW_M = (26.0, 14.0)  # the video follows the robot with this window
+FRESH_S = 0.5  # a belief stamped longer than this before the tick is left over, not current
+BELIEF_KEYS = {"tracks": "/tracks", "group": "/group", "space": "/space", "cell": "/cell", "goal": "/goal",
+               "path": "/best_trajectory"}
+
+
+def beliefs_from_tree(values: Mapping[str, Any], rot: np.ndarray, trans: np.ndarray, t: float) -> Beliefs:
+    """The tree's blackboard values (``BELIEF_KEYS`` names -> values, in odom) as world-frame ``Beliefs``.
+
+    ``rot``, ``trans``: the world-to-odom map (``Robot.world_to_odom``); ``t``: the tick's time,
+    against which stale values are dropped (see the module doc). Values of another type than
+    the companion tree's are skipped, so any tree can be recorded.
+    """
+    def world(xy: Any) -> np.ndarray:
+        return (np.asarray(xy, dtype=float).reshape(-1, 2) - trans) @ rot  # odom = rot @ world + trans
+
+    def fresh(stamp: float) -> bool:
+        return abs(t - stamp) <= FRESH_S
+
+    dyaw = math.atan2(rot[1, 0], rot[0, 0])  # odom yaw - world yaw
+    raw = values.get("tracks")
+    tracks = tuple(tr for tr in raw if isinstance(tr, Track)) if isinstance(raw, tuple) else None
+    if tracks and not any(fresh(tr.t) for tr in tracks):
+        tracks = None
+    track_rows = None
+    if tracks is not None:
+        xy = world([tr.position for tr in tracks])
+        v = np.array([tr.velocity for tr in tracks], dtype=float).reshape(-1, 2) @ rot
+        track_rows = np.column_stack([np.array([tr.id for tr in tracks], dtype=float), xy, v]).reshape(-1, 5)
+    group = values.get("group")
+    members = None
+    if isinstance(group, Group) and fresh(group.t) and tracks is not None:
+        members = world([tr.position for tr in tracks if tr.id in group.members])
+    goal = values.get("goal")
+    goal_xy = None
+    if isinstance(goal, Goal) and fresh(goal.t):
+        gx, gy = world([goal.x, goal.y])[0]
+        goal_xy = (float(gx), float(gy))
+    space = values.get("space")
+    layer = None
+    if isinstance(space, InteractionSpace) and fresh(space.t):
+        cell = values.get("cell")
+        chosen = None
+        if isinstance(cell, Cell) and (goal_xy is not None or goal is None):  # a stale goal: a stale cell
+            cx, cy = world([cell.x, cell.y])[0]
+            chosen = (float(cx), float(cy))
+        layer = SpaceLayer(centres=world(space.centres).reshape(space.centres.shape), yaw=space.yaw - dyaw,
+                           delta_m=space.params.delta_m, unsafe=space.unsafe.copy(), blocked=space.blocked.copy(),
+                           chosen=chosen)
+    path = values.get("path")
+    path_xy = None
+    if isinstance(path, np.ndarray) and path.ndim == 2 and path.shape[0] >= 2 and path.shape[1] >= 2:
+        path_xy = world(path[:, :2])  # a copy: the controller may reuse its buffer
+    return Beliefs(tracks=track_rows, group=members, space=layer, path=path_xy, goal=goal_xy)
 
 
 @dataclass
@@ -50,6 +132,7 @@ class _Frame:
     believed: frozenset[int] | None
     scan_xy: np.ndarray | None
     contacts: frozenset[str]
+    beliefs: Beliefs | None = None
 
 
 class Recorder:
@@ -64,12 +147,22 @@ class Recorder:
             raise UserError(f"cannot create record directory {out_dir}: {exc.strerror}") from None
         self.frames: list[_Frame] = []
         self._believed: frozenset[int] | None = None
+        self._beliefs: Beliefs | None = None
         self._rng = np.random.default_rng(0)
         sim.listeners.append(self._on_sample)
         self._on_sample(sim)  # the state at t = 0, before the first step
 
     def note_belief(self, t: float, believed: frozenset[int] | None) -> None:
         self._believed = believed
+
+    def note_tree(self, rt: Runtime) -> None:
+        """Post-tick hook: keep what the tree believes now (see the module doc) for the video."""
+        rot, trans = self.sim.robot.world_to_odom()
+        beliefs = beliefs_from_tree({name: rt.blackboard_get(key) for name, key in BELIEF_KEYS.items()},
+                                    rot, trans, self.sim.t)
+        self._beliefs = beliefs if beliefs.layers() else None
+        if self.frames and abs(self.frames[-1].t - self.sim.t) < 1e-9:
+            self.frames[-1].beliefs = self._beliefs  # the frame of this instant: the scan this tick used
 
     def _on_sample(self, sim: Simulation) -> None:
         if self.frames and abs(self.frames[-1].t - sim.t) < 1e-9:
@@ -92,7 +185,7 @@ class Recorder:
         self.frames.append(_Frame(
             t=sim.t, robot=(sim.robot.x, sim.robot.y, sim.robot.yaw), pos=pp.pos.copy(), yaw=pp.yaw.copy(),
             present=pp.present.copy(), companion=np.array([g == COMPANION for g in groups]), groups=groups,
-            believed=self._believed, scan_xy=scan_xy, contacts=frozenset(sim.contacts)))
+            believed=self._believed, scan_xy=scan_xy, contacts=frozenset(sim.contacts), beliefs=self._beliefs))
 
     # ------------------------------------------------------------------ output
 
@@ -180,7 +273,12 @@ class Recorder:
         bg = td.background()
         win_w = min(td.w, int(VIDEO_WINDOW_M[0] * td.s)) // 2 * 2
         win_h = min(td.h, int(VIDEO_WINDOW_M[1] * td.s)) // 2 * 2
-        header = 26
+        layers: frozenset[str] = frozenset().union(*(f.beliefs.layers() for f in self.frames if f.beliefs))
+        if any(f.scan_xy is not None for f in self.frames):
+            layers |= {"points"}
+        legend = legend_strip(win_w, layers)
+        status_h = 26
+        header = status_h + legend.shape[0]
         fps = self.sim.config.lidar.rate_hz
         writer = cv2.VideoWriter(str(path), cv2.VideoWriter.fourcc(*"mp4v"), fps, (win_w, win_h + header))
         if not writer.isOpened():
@@ -189,9 +287,10 @@ class Recorder:
         try:
             for k, f in enumerate(self.frames):
                 img = bg.copy()
+                beliefs = f.beliefs or Beliefs()
                 if f.scan_xy is not None and len(f.scan_xy):
-                    for u, v in td.px(f.scan_xy):
-                        cv2.circle(img, (int(u), int(v)), 1, (0, 160, 0), -1)
+                    beliefs = replace(beliefs, points=f.scan_xy)
+                draw_beliefs_under(td, img, beliefs)
                 past = self.frames[max(0, k - trail):k + 1]
                 for i, pid in enumerate(self.sim.ids):
                     if not f.present[i]:
@@ -199,15 +298,17 @@ class Recorder:
                     colour = person_colour(i, bool(f.companion[i]))
                     td.polyline(img, np.array([p.pos[i] for p in past if p.present[i]]), colour, 2)
                     td.person(img, f.pos[i, 0], f.pos[i, 1], f.yaw[i], colour, str(pid))
-                    if f.believed is not None and pid in f.believed:
-                        c = td.px([f.pos[i]])[0]
+                    if "tracks" not in layers and f.believed is not None and pid in f.believed:
+                        c = td.px([f.pos[i]])[0]  # no tracks to hull the group round: ring the true people
                         cv2.circle(img, tuple(c), int(0.45 * td.s), (0, 180, 0), 2, cv2.LINE_AA)
+                draw_beliefs_over(td, img, beliefs)
                 td.polyline(img, np.array([p.robot[:2] for p in past]), ROBOT_COLOUR, 2)
                 td.robot(img, *f.robot)
                 cu, cv = td.px([f.robot[:2]])[0]
                 u0 = int(np.clip(cu - win_w // 2, 0, td.w - win_w))
                 v0 = int(np.clip(cv - win_h // 2, 0, td.h - win_h))
                 frame = np.full((win_h + header, win_w, 3), 255, dtype=np.uint8)
+                frame[status_h:header] = legend
                 frame[header:] = img[v0:v0 + win_h, u0:u0 + win_w]
                 status = f"{sc.name}  seed {self.sim.seed}  t = {f.t:5.1f} s" + (
                     "   CONTACT: " + ", ".join(sorted(f.contacts)) if f.contacts else "")

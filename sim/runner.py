@@ -229,6 +229,8 @@ def run_episode(
             seen["vlm_ticks"] += int(_vlm_steered(rt.blackboard_get(GOAL_KEY)))
 
         runtime.post_tick.append(after_tick)
+        if recorder is not None:
+            runtime.post_tick.append(recorder.note_tree)  # what the tree believes, for the video
         wall0 = time.perf_counter()
         stats = runtime.run(duration_s=sc.duration_s if duration_s is None else duration_s)
         wall = time.perf_counter() - wall0

@@ -36,7 +36,7 @@ trees:
             - {type: SubTree, tree: ChooseCell}
             - type: TrackWithMPPICBF
               in: {goal: "{goal}", robot: "{robot}", tracks: "{tracks}", obstacles: "{obstacles}"}
-              out: {command: "{command}", shield_active: "{shield_active}", stop_reason: "{stop_reason}"}
+              out: {command: "{command}", shield_active: "{shield_active}", stop_reason: "{stop_reason}", best_trajectory: "{best_trajectory}"}
         - {type: Stop, params: {reason: "stale data, group lost or no safe command"}}
 
   ChooseCell:
