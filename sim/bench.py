@@ -27,7 +27,7 @@ CSV_FIELDS = ("method", "scenario", "seed", "perception", "success", "collision"
               "membership_change_delay_s", "reasoner_calls", "reasoner_latency_s", "fallback_s",
               "tick_ms_p50", "tick_ms_p95", "real_time_factor", "min_person_distance_m", "stranger_intrusion_s",
               "collisions_moving", "collisions_at_rest", "gate_interventions", "failure_labels", "stale_stop_s",
-              "command_limit_violations", "faults_file", "newcomers_excluded")
+              "command_limit_violations", "faults_file", "newcomers_excluded", "gate")
 
 
 @dataclass(frozen=True)
@@ -87,12 +87,14 @@ def write_csv(path: Path, results: Iterable[dict[str, Any]]) -> None:
 
 
 #: What makes two episodes the same episode, for resuming a bench: a results.csv row with this key is not re-run.
-RESUME_KEY = ("method", "scenario", "seed", "perception", "faults_file")
+RESUME_KEY = ("method", "scenario", "seed", "perception", "faults_file", "gate")
+#: Key columns an older results.csv may lack, and the value they stood for then.
+_KEY_DEFAULTS = {"gate": "True"}
 
 
 def episode_key(row: dict[str, Any]) -> tuple[str, ...]:
     """An episode's identity as text, equal for a fresh result and its row read back from results.csv."""
-    return tuple("" if row.get(k) is None else str(row.get(k)) for k in RESUME_KEY)
+    return tuple(_KEY_DEFAULTS.get(k, "") if row.get(k) in (None, "") else str(row.get(k)) for k in RESUME_KEY)
 
 
 def read_csv(path: Path) -> list[dict[str, Any]]:
@@ -108,7 +110,7 @@ def read_csv(path: Path) -> list[dict[str, Any]]:
     try:
         with path.open(newline="", encoding="utf-8") as f:
             reader = csv.DictReader(f)
-            missing = [k for k in RESUME_KEY if k not in (reader.fieldnames or [])]
+            missing = [k for k in RESUME_KEY if k not in (reader.fieldnames or []) and k not in _KEY_DEFAULTS]
             if missing:
                 raise UserError(f"{path}:1: not a bench results.csv (no column {', '.join(missing)}); "
                                 f"use another -o folder or remove the file")

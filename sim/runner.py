@@ -256,6 +256,7 @@ def run_episode(
             "commands": sim.robot.commands,
             "robot_distance_m": round(sim.distance_m, 3),
             "gate_interventions": gated.gate.intervention_count if gated is not None else 0,
+            "gate": gate,
             "vlm_steered_frac": round(seen["vlm_ticks"] / seen["ticks"], 4) if seen["ticks"] else 0.0,
             "decisions": str(log_path) if log_path is not None else None,
             "decision_counts": {k: log.count(k) for k in KINDS if k != "episode" and log.count(k)},

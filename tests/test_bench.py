@@ -139,3 +139,15 @@ def test_bench_refuses_a_damaged_results_csv(tmp_path, capsys):
     assert main(["bench", "--trees", "follow_nearest", "--scenarios", "s1_baseline", "--seeds", "1",
                  "--perception", "oracle", "-o", str(out)]) == 2
     assert "not a bench results.csv" in capsys.readouterr().err
+
+
+def test_bench_without_the_gate_is_a_run_of_its_own(tmp_path, capsys):
+    out = tmp_path / "bench"
+    base = ["bench", "--trees", "follow_nearest", "--scenarios", "s1_baseline", "--seeds", "1",
+            "--perception", "oracle", "-o", str(out)]
+    assert main(base) == 0
+    assert main([*base, "--no-gate"]) == 0  # not resumed from the gated row: a different episode
+    rows = list(csv.DictReader((out / "results.csv").open()))
+    assert sorted(r["gate"] for r in rows) == ["False", "True"]
+    assert "WITHOUT the command gate" in (out / "results.md").read_text()
+    assert (out / "episodes" / "follow_nearest_s1_baseline_seed0_nogate" / "plot.png").exists()

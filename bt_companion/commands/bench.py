@@ -43,6 +43,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="lidar: the detector and tracker on simulated scans (default); oracle: true tracks")
     parser.add_argument("--config", metavar="FILE", help="run configuration YAML (reasoner profiles)")
     parser.add_argument("--faults", metavar="FILE", help="inject a bt_companion.faults/1 file into every episode")
+    parser.add_argument("--no-gate", action="store_true",
+                        help="sim only: run without the robot's command gate, to measure a controller alone "
+                             "(the ablation without the CBF); a robot always keeps its gate")
     parser.add_argument("--workers", type=int, default=1, metavar="N",
                         help="episodes at a time, each in its own process (default 1: in this process)")
     parser.add_argument("-o", "--out", required=True, metavar="DIR",
@@ -87,6 +90,7 @@ def run(args: argparse.Namespace) -> int:
     done_before = {episode_key(r): r for r in earlier}
     faults_file = faults.source if faults is not None else None
     pictures: list[tuple[str, Path]] = []
+    suffix = "_nogate" if args.no_gate else ""  # episodes without the gate are recorded apart
     jobs: list[dict] = []
     job_methods: list[str] = []
     results: list[dict] = []  # this run's episodes for the tables: the earlier rows kept, the new ones run
@@ -94,13 +98,14 @@ def run(args: argparse.Namespace) -> int:
         for scenario_arg, scenario in zip(args.scenarios, scenarios, strict=True):
             for seed in range(args.seeds):
                 job = {"scenario": scenario_arg, "tree": tree, "seed": seed, "perception": args.perception,
-                       "config": config, "faults": faults}
+                       "config": config, "faults": faults, "gate": not args.no_gate}
                 record = None
                 if scenario.name == picture and seed == min(PICTURE_SEED, args.seeds - 1):
-                    record = out / "episodes" / f"{method}_{scenario.name}_seed{seed}"
+                    record = out / "episodes" / f"{method}_{scenario.name}_seed{seed}{suffix}"
                     pictures.append((method, record / "plot.png"))
                 key = episode_key({"method": method, "scenario": scenario.name, "seed": seed,
-                                   "perception": args.perception, "faults_file": faults_file})
+                                   "perception": args.perception, "faults_file": faults_file,
+                                   "gate": not args.no_gate})
                 if key in done_before and (record is None or (record / "plot.png").exists()):
                     results.append(done_before[key])  # resumed: already in results.csv
                     continue
@@ -141,10 +146,12 @@ def run(args: argparse.Namespace) -> int:
     names = [s.name for s in scenarios]
     table = paper_layout(stats, methods, names)
     labels = labels_table(label_counts(results), stats, methods, names)
-    side_by_side(out / f"methods_{picture}.png", pictures)
+    picture_file = f"methods_{picture}{suffix}.png"
+    side_by_side(out / picture_file, pictures)
     header = (f"perception: {args.perception}, seeds: {args.seeds}, offline reasoner unless --config says otherwise"
-              + (f", faults: {args.faults}" if args.faults else ""))
-    figure = f"![each method on {picture}, seed {PICTURE_SEED}](methods_{picture}.png)"
+              + (f", faults: {args.faults}" if args.faults else "")
+              + (", WITHOUT the command gate (sim only: the controllers alone)" if args.no_gate else ""))
+    figure = f"![each method on {picture}, seed {PICTURE_SEED}]({picture_file})"
     (out / "results.md").write_text(f"{header}\n\n{table}\n\n{labels}\n\n{figure}\n", encoding="utf-8")
     plot_success(out / "success.png", stats, methods, names)
     print(table)
