@@ -30,7 +30,7 @@ log = logging.getLogger(__name__)
 
 # MPPIConfig fields exposed under their own names
 _MPPI_FIELDS = ("samples", "horizon", "dt", "temperature", "w_x", "w_y", "w_yaw", "w_o", "tau", "w_cbf",
-                "cbf_gamma", "person_radius", "tracking_frame")
+                "cbf_gamma", "person_radius", "shield", "tracking_frame")
 # (config class, field) -> the skill parameter that sets it, where the names differ
 _PARAM_OF = {
     ("MotionLimits", "ax_max"): "a_max", ("MotionLimits", "ay_max"): "a_max",
@@ -65,6 +65,10 @@ class TrackWithMPPICBF(Skill):
     RUNNING (or SUCCESS on arrival, when ``arrival_tolerance_m`` is set), because following
     a group never finishes. Preempting it (INVALID) drops the warm start, so a later
     activation plans afresh from the measured velocity.
+
+    ``w_cbf: 0`` with ``shield: false`` is the ablation without the CBF
+    (``trees/companion_no_cbf.yaml``): MPPI's command goes out unprojected, and only the
+    robot's command gate (run config ``safety:``), outside the tree, still guards it.
     """
 
     INPUT_PORTS = {
@@ -170,7 +174,7 @@ class TrackWithMPPICBF(Skill):
         self._controller = MPPICBF(config, limits)
         if config.compile:
             seconds = self._controller.warm_up()  # compile now, not on the first tick
-            self.logger.info(f"{self.name}: compiled the MPPI batch in {seconds:.1f} s")
+            log.info(f"{self.name}: compiled the MPPI batch in {seconds:.1f} s")
         self._costmap = None
         self._costmap_key = None
         self.last_result = None

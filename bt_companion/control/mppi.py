@@ -27,6 +27,10 @@ is the nominal itself and sample 1 the hardest brake, so the update can always f
 to one of them. When the weighted average scores worse on safety (obstacles + CBF) than
 the best sample -- averaging a left and a right detour gives a path through the middle --
 the best sample's sequence replaces it.
+
+``MPPIConfig.shield = False`` (with ``w_cbf = 0``: the ablation without the CBF) sends the
+MPPI command unprojected (``unshielded``); the command gate of ``control/gate.py`` is a
+separate layer and stays.
 """
 
 from __future__ import annotations
@@ -38,7 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from bt_companion.control.cbf import ShieldResult, predict_people, shield
+from bt_companion.control.cbf import ShieldResult, cbf_margin, predict_people, shield
 from bt_companion.control.costmap import LocalCostmap
 from bt_companion.control.costs import CostContext, CostTerm, GridRef, PeopleForecast, Workspace, cost_terms_from
 from bt_companion.control.fused import make_batch_fn
@@ -60,6 +64,30 @@ SAFETY_TOLERANCE = 1e-3
 # A gap between calls longer than this many steps (a pause, a clock jump) drops the warm
 # start: the plan starts afresh from the measured velocity.
 WARM_START_MAX_GAP_STEPS = 3.0
+
+
+def unshielded(
+    nominal: np.ndarray, box: tuple[np.ndarray, np.ndarray], pose0: tuple[float, float, float],
+    people0: np.ndarray, people1: np.ndarray, dt: float, radius: float, gamma: float,
+) -> ShieldResult:
+    """MPPI's command as it is (inside the admissible box), with the CBF margin it would have.
+
+    What ``MPPIConfig.shield = False`` sends, for the ablation without the CBF: nothing
+    projects the command, so it is always "feasible"; the margin is still reported (the same
+    Euler step as the shield's) so a diagnostic can show how far the command breaks the
+    condition.
+    """
+    lo, hi = (np.asarray(b, dtype=float) for b in box)
+    cmd = np.clip(np.asarray(nominal, dtype=float), lo, hi)
+    people0 = np.asarray(people0, dtype=float).reshape(-1, 2)
+    if not len(people0):
+        return ShieldResult(cmd, False, True, math.inf)
+    x0, y0, yaw0 = pose0
+    c, s = math.cos(yaw0), math.sin(yaw0)
+    p0 = np.array([x0, y0])
+    p1 = p0 + dt * np.array([c * cmd[0] - s * cmd[1], s * cmd[0] + c * cmd[1]])
+    margins = cbf_margin(p0, p1, people0, np.asarray(people1, dtype=float).reshape(-1, 2), radius, gamma)
+    return ShieldResult(cmd, False, True, float(np.min(margins)))
 
 
 def resolve_device(name: str) -> torch.device:
@@ -255,10 +283,13 @@ class MPPICBF:
 
         v_nom = lim.clamp_velocity(v0 + dt * u_np[:, 0])
         box = lim.admissible_box(v0, dt)
-        res: ShieldResult = shield(
-            v_nom, box, pose0, pred[:, 0], pred[:, 1] if len(pred) else pred[:, 0],
-            dt, cfg.person_radius, cfg.cbf_gamma, costmap, cfg.tau,
-        )
+        people1 = pred[:, 1] if len(pred) else pred[:, 0]
+        if cfg.shield:
+            res: ShieldResult = shield(
+                v_nom, box, pose0, pred[:, 0], people1, dt, cfg.person_radius, cfg.cbf_gamma, costmap, cfg.tau,
+            )
+        else:
+            res = unshielded(v_nom, box, pose0, pred[:, 0], people1, dt, cfg.person_radius, cfg.cbf_gamma)
         cmd = res.command
         self._v_prev = cmd.copy()
         self._t_prev = float(robot.t)

@@ -31,6 +31,8 @@ class MPPIConfig:
     w_cbf: float = setting(2000.0, "weight of the CBF violation cost", minimum=0.0)
     cbf_gamma: float = setting(0.2, "CBF decay rate: h(x+) >= (1 - gamma) h(x)", minimum=1e-3, maximum=1.0)
     person_radius: float = setting(1.0, "intimate-zone radius r (m)", minimum=0.01)
+    shield: bool = setting(True, "project the first command onto the CBF-safe set (cbf.shield); false sends "
+                                 "MPPI's command as it is (the ablation without the CBF)")
     w_acc: tuple[float, float, float] = setting(
         (0.5, 0.5, 0.2), "smoothness weights on the accelerations (x, y, yaw)", minimum=0.0)
     tracking_frame: str = setting("goal", "frame of the w_x/w_y errors: the goal's yaw, or odom",
