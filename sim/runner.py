@@ -37,22 +37,36 @@ Every episode keeps a decision log (``bt_companion/decisions.py``); with ``decis
 ``bt-companion replay`` runs the episode again from. ``reasoner_filter=`` wraps the profiles'
 reasoners before the faults do (the replay feeds recorded answers this way).
 
+An episode is a function of (scenario, tree, seed, perception and the other arguments), never of
+what ran before it in the process: ``bench --workers 1`` runs episodes one after another in one
+process, ``--workers N`` each in a fresh one, and both must agree (as ``replay`` relies on).
+Everything the simulation draws comes from generators seeded by the episode's seed; the
+process-global ones (Python's ``random``, numpy's legacy ``np.random``, torch's default CPU
+generator), which no part of the project uses but a plugin skill might, are seeded from it too
+for the episode (:func:`episode_globals`), and they and torch's intra-op thread count are put
+back as the caller had them afterwards, so neither the caller nor the next episode sees a change.
+
 A scenario in which nobody is ever a companion member (no ``group: companion`` and no
 ``joins: companion`` event) is an error: there would be nothing to score.
 """
 
 from __future__ import annotations
 
+import contextlib
+import functools
+import inspect
 import json
 import math
+import random
 import time
-from collections.abc import Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, ParamSpec, TypeVar
 
 import numpy as np
 import py_trees
+import torch
 from scipy.optimize import linear_sum_assignment
 
 from bt_companion.control.gate import gate_io
@@ -132,6 +146,53 @@ def _num(value: Any, nd: int = 4) -> float | int | None:
     return value if isinstance(value, int) else round(float(value), nd)
 
 
+#: Mixed into the episode's seed for the process-global generators, so that they draw streams
+#: of their own, not those of the simulation's generators (``np.random.SeedSequence(seed)``).
+GLOBAL_RNG_SALT = 0x6C0BA1
+
+
+@contextlib.contextmanager
+def episode_globals(seed: int) -> Iterator[None]:
+    """Seed the process-global generators from ``seed`` for an episode; restore them after.
+
+    Python's ``random``, numpy's legacy global generator and torch's default CPU generator are
+    seeded from ``seed`` (see the module docstring); on exit they, and torch's intra-op thread
+    count, are as the caller had them, however the episode ended.
+    """
+    py_state = random.getstate()
+    np_state = np.random.get_state()
+    torch_state = torch.random.get_rng_state()
+    threads = torch.get_num_threads()
+    py_seed, np_seed, torch_seed = (int(v) for v in np.random.SeedSequence([seed, GLOBAL_RNG_SALT]).generate_state(3))
+    random.seed(py_seed)
+    np.random.seed(np_seed)
+    torch.random.default_generator.manual_seed(torch_seed)
+    try:
+        yield
+    finally:
+        random.setstate(py_state)
+        np.random.set_state(np_state)
+        torch.random.set_rng_state(torch_state)
+        if torch.get_num_threads() != threads:
+            torch.set_num_threads(threads)
+
+
+_P = ParamSpec("_P")
+_R = TypeVar("_R")
+
+
+def _in_episode_globals(fn: Callable[_P, _R]) -> Callable[_P, _R]:
+    """``fn`` (which takes a ``seed``) run inside :func:`episode_globals` of that seed."""
+    signature = inspect.signature(fn)
+
+    @functools.wraps(fn)
+    def wrapper(*args: _P.args, **kwargs: _P.kwargs) -> _R:
+        with episode_globals(signature.bind(*args, **kwargs).arguments["seed"]):
+            return fn(*args, **kwargs)
+
+    return wrapper
+
+
 def check_has_companions(sc: Scenario) -> None:
     """UserError if nobody is ever in the companion group (at the start or by a ``joins`` event)."""
     if any(p.group == COMPANION for p in sc.people):
@@ -143,6 +204,7 @@ def check_has_companions(sc: Scenario) -> None:
                     f"{COMPANION}' and no 'joins: {COMPANION}' event): there is nobody to accompany or score")
 
 
+@_in_episode_globals  # the process-global generators are the episode's own (module docstring)
 def run_episode(
     scenario: Scenario | str,
     tree: str | Path,
