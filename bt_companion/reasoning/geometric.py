@@ -12,6 +12,18 @@ With a previous group, membership is kept with hysteresis:
   another member (so a member who starts walking a moment after the others, or stops to
   tie a shoe, is not dropped). If the group splits, the part that stays is the larger
   one, ties going to the one nearer the robot;
+- but a member who *veers off* is leaving even while still near: over the last
+  ``veer_window_s`` the pair has walked apart sideways, both walking, their velocity
+  difference across their mean heading at least ``veer_lateral_mps`` at every sample and
+  their distance grown by at least ``veer_separation_m``. Such a pair is not linked,
+  whatever its distance or window cost (unless one of the two came within ``veer_dodge_m``
+  of a non-member meanwhile: stepping round a passer-by is not leaving). Why: companions
+  walk the same way; a formation change moves people along the heading (one goes ahead,
+  one drops behind) or towards each other (into single file), and someone who stops (a
+  shoe to tie) or starts late differs along the heading only, while a person who turns
+  away opens a sideways gap to everyone, and keeping them until they are
+  ``leave_distance_m`` away lets the robot follow them for seconds (the interaction space,
+  and the robot's cell, stretch after the leaver);
 - a newcomer joins only once it has walked with a member for ``join_overlap_s`` of the last
   ``membership_window_s`` with a pair cost below ``join_cost``, and now moves at the
   group's mean velocity (within ``join_velocity_mps``): someone passing by is close for a
@@ -46,7 +58,14 @@ from bt_companion.errors import ConfigError
 from bt_companion.model import Cell, Group, Scene
 from bt_companion.reasoning.backends import ProfileInfo, ReasonerBackend
 from bt_companion.reasoning.base import CellAnswer, GroupAnswer
-from bt_companion.reasoning.grouping import OnlinePartition, PartitionParams, cluster, pair_cost, pair_stats
+from bt_companion.reasoning.grouping import (
+    OnlinePartition,
+    PartitionParams,
+    cluster,
+    pair_cost,
+    pair_stats,
+    resample,
+)
 from bt_companion.settings import setting
 from bt_companion.space import InteractionSpace
 
@@ -66,6 +85,10 @@ class CompanionParams:
     newcomer's walking with the group is judged; ``leave_window_s`` the shorter, recent one
     over which a member must still walk with the others, so that one who walks off is
     noticed within a second or two instead of being averaged away by the time before.
+    ``veer_*``: when a pair counts as walking apart sideways (see the module docstring and
+    :func:`veering_apart`); ``veer_window_s <= 0`` turns the rule off. ``veer_dodge_m``: a
+    member who came this close to a non-member in that window may be stepping round them,
+    and is not judged by the rule.
     """
 
     membership_window_s: float = 2.5
@@ -79,6 +102,10 @@ class CompanionParams:
     leave_cost: float = 1.6
     leave_distance_m: float = 2.0
     standing_distance_m: float = 2.0
+    veer_window_s: float = 1.0
+    veer_lateral_mps: float = 0.35
+    veer_separation_m: float = 0.3
+    veer_dodge_m: float = 1.5
 
 
 @dataclass(frozen=True)
@@ -261,6 +288,8 @@ class GeometricReasoner:
         pos = np.array([scene.tracks[k].position for k in rows])
         close = np.linalg.norm(pos[:, None] - pos[None, :], axis=2) < self.companion.leave_distance_m
         sub = np.where(close, np.minimum(sub, 0.99), sub)
+        apart = veering_apart(scene, rows, self.partition_params, self.companion)
+        sub = np.where(apart, np.inf, sub)
         parts = [{order[k] for k in p} for p in cluster(sub, merge_mean_cost=2.01)]
         if len(parts) == 1:
             return parts[0]
@@ -334,6 +363,50 @@ class GeometricReasoner:
         if self._last is not None and self._last[0] == previous:
             return space.index_of(space.to_odom(self._last[1]))
         return previous_slot(space, previous)
+
+
+def veering_apart(scene: Scene, rows: list[int], pp: PartitionParams, c: CompanionParams) -> np.ndarray:
+    """(n, n) True for the pairs of ``scene.tracks[rows]`` that walk apart sideways.
+
+    Over the last ``c.veer_window_s`` (sampled as the pair costs are, velocities over
+    ``pp.velocity_baseline_s``) both were walking (at least ``pp.standing_speed_mps``) at
+    every sample, the component of their velocity difference across their mean heading was
+    at least ``c.veer_lateral_mps`` at every sample (sustained, not one noisy estimate), and
+    their distance grew by at least ``c.veer_separation_m`` (apart, not converging into
+    single file or swapping sides). A pair without a track history over the whole window is
+    never veering: there is no evidence. Nor is a pair one of whom came within
+    ``c.veer_dodge_m`` of someone outside ``rows`` in the window: a sidestep round a
+    passer-by looks the same for a second, and it is not leaving.
+    """
+    n = len(rows)
+    out = np.zeros((n, n), dtype=bool)
+    if n < 2 or c.veer_window_s <= 0:
+        return out
+    inside = set(rows)
+    order = list(rows) + [k for k in range(len(scene.tracks)) if k not in inside]
+    _, pos_all, vel_all, valid_all = resample(tuple(scene.tracks[k] for k in order), scene.t - c.veer_window_s,
+                                              scene.t, pp.sample_period_s, pp.velocity_baseline_s)
+    if pos_all.shape[1] < 2:
+        return out
+    pos, vel, valid = pos_all[:n], vel_all[:n], valid_all[:n]
+    speed = np.linalg.norm(vel, axis=2)  # (n, K)
+    ok = valid.all(axis=1) & (speed >= pp.standing_speed_mps).all(axis=1)
+    if len(order) > n:  # who came near a non-member (where both were seen)
+        gap = np.linalg.norm(pos[:, None] - pos_all[None, n:], axis=3)  # (n, others, K)
+        seen = valid[:, None] & valid_all[None, n:]
+        ok &= ~((gap < c.veer_dodge_m) & seen).any(axis=(1, 2))
+    for a in range(n):
+        for b in range(a + 1, n):
+            if not (ok[a] and ok[b]):
+                continue
+            vm = vel[a] + vel[b]
+            heading = vm / np.maximum(np.linalg.norm(vm, axis=1, keepdims=True), 1e-6)
+            rel = vel[b] - vel[a]
+            lateral = np.abs(rel[:, 0] * heading[:, 1] - rel[:, 1] * heading[:, 0])
+            d = np.linalg.norm(pos[b] - pos[a], axis=1)
+            if lateral.min() >= c.veer_lateral_mps and d[-1] - d[0] >= c.veer_separation_m:
+                out[a, b] = out[b, a] = True
+    return out
 
 
 def previous_slot(space: InteractionSpace, previous: Cell | None) -> tuple[int, int] | None:
@@ -475,4 +548,5 @@ __all__ = [
     "GeometricReasoner",
     "GeometricReasonerBackend",
     "cell_costs",
+    "veering_apart",
 ]
