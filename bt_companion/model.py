@@ -175,13 +175,20 @@ class Cell:
 
 @dataclass(frozen=True)
 class Goal:
-    """Where the controller should drive: a point in odom, a yaw to face, and its source."""
+    """Where the controller should drive: a point in odom, a yaw to face, and its source.
+
+    ``vx``/``vy`` (odom, m/s) say how the point moves: a cell of the interaction space moves
+    with its group, so the controller tracks where it will be over the horizon, not where it
+    was at ``t`` (a fixed point is chased from behind, about a second of walking late).
+    """
 
     x: float
     y: float
     yaw: float | None = None
     t: float = 0.0
     source: str = ""
+    vx: float = 0.0
+    vy: float = 0.0
 
     @property
     def position(self) -> np.ndarray:

@@ -133,6 +133,7 @@ class InteractionSpace:
     occupied: np.ndarray
     blocked: np.ndarray
     unsafe: np.ndarray
+    velocity: tuple[float, float] = (0.0, 0.0)  # the members' mean velocity (odom); zero when it stands
 
     @property
     def n_cols(self) -> int:
@@ -277,6 +278,9 @@ def build_space(
     if len(pts) == 0:
         raise ValueError("no member of the group is visible: cannot build the interaction space")
     origin = pts.mean(axis=0)
+    vel = np.array([tr.velocity for tr in scene.tracks if tr.id in members], dtype=float).reshape(-1, 2).mean(axis=0)
+    if not np.all(np.isfinite(vel)) or float(np.hypot(*vel)) < params.still_speed_mps:
+        vel = np.zeros(2)  # a group standing still: its cells stay put (velocity is only noise then)
     if params.frame == "heading":
         yaw = heading if heading is not None else group_heading(scene, members, params.still_speed_mps)
         frame = "heading" if yaw is not None else "global"
@@ -328,4 +332,5 @@ def build_space(
         occupied=person_d < params.occupied_radius_m,
         blocked=blocked,
         unsafe=unsafe,
+        velocity=(float(vel[0]), float(vel[1])),
     )

@@ -51,7 +51,7 @@ class CentroidRadiusGoal(Skill):
         except ValueError as exc:
             self.feedback_message = str(exc)
             return Status.FAILURE
-        goal = Goal(x=goal.x, y=goal.y, yaw=goal.yaw, t=self.clock.now(), source=SOURCE)
+        goal = Goal(x=goal.x, y=goal.y, yaw=goal.yaw, t=self.clock.now(), source=SOURCE, vx=goal.vx, vy=goal.vy)
         self._set_output("goal", goal)
         self._set_output("source", SOURCE)
         self.feedback_message = f"goal ({goal.x:.2f}, {goal.y:.2f}) around the centroid"

@@ -59,7 +59,8 @@ class FixedCell(Skill):
         yaw = space.heading
         self._set_output("cell", cell)
         self._set_output("source", "fixed")
-        self._set_output("goal", Goal(x=cell.x, y=cell.y, yaw=yaw, t=self.clock.now(), source="fixed"))
+        vx, vy = space.velocity  # the cell moves with the group
+        self._set_output("goal", Goal(x=cell.x, y=cell.y, yaw=yaw, t=self.clock.now(), source="fixed", vx=vx, vy=vy))
         self.feedback_message = f"fixed cell (row {row}, col {col})"
         return Status.SUCCESS
 

@@ -91,7 +91,8 @@ class FollowPerson(Skill):
         if step.target_id is not None:
             self._set_output("members", Group(members=frozenset({int(step.target_id)}), t=robot.t))
         self._set_output("goal", Goal(x=float(step.goal_xy[0]), y=float(step.goal_xy[1]), yaw=step.yaw,
-                                      t=self.clock.now(), source="follow_person"))
+                                      t=self.clock.now(), source="follow_person",
+                                      vx=step.velocity[0], vy=step.velocity[1]))
         return Status.SUCCESS
 
     def _read(self, port: str) -> object:

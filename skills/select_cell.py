@@ -49,8 +49,9 @@ class SelectCell(ReasonerSkill):
         if cell is None:
             return
         self._set_output("cell", cell)
+        vx, vy = tick.space.velocity  # the cell moves with the group
         self._set_output("goal", Goal(x=cell.x, y=cell.y, yaw=walk_yaw(scene, tick.group), t=self.clock.now(),
-                                      source=choice.source))
+                                      source=choice.source, vx=vx, vy=vy))
         self.feedback_message = f"cell (row {cell.row}, col {cell.col}) from {choice.source}"
 
 

@@ -61,7 +61,11 @@ class TrackWithMPPICBF(Skill):
     horizon; obstacles come in as odom points and become a local costmap around the robot.
     The skill stops the robot (zero command, FAILURE) when the goal or the robot state is
     missing or stale, when the goal is out of reach or inside an obstacle, and when no
-    admissible command satisfies the CBF; ``stop_reason`` says which. Otherwise it keeps
+    admissible command satisfies the CBF and braking is as good as anything else;
+    ``stop_reason`` says which. When someone is already inside the radius and no command
+    restores the condition in one step, but one moves away from them faster than braking
+    (the shield's escape), that command is sent and the skill keeps RUNNING: standing still
+    beside a slow person inside the zone only leaves both stuck there. Otherwise it keeps
     RUNNING (or SUCCESS on arrival, when ``arrival_tolerance_m`` is set), because following
     a group never finishes. Preempting it (INVALID) drops the warm start, so a later
     activation plans afresh from the measured velocity.
@@ -234,7 +238,7 @@ class TrackWithMPPICBF(Skill):
         except ValueError as exc:
             return self._stop(f"bad input: {exc}")
         self.last_result = result
-        if not result.safe:
+        if not result.safe and not result.escape:
             return self._stop("no admissible command satisfies the CBF", shield_active=True)
         self._io.command(result.command)
         sent = getattr(self._io, "last_sent", None)  # behind a command gate: what really went out
@@ -247,7 +251,7 @@ class TrackWithMPPICBF(Skill):
         self._last_stop = None
         self.feedback_message = (
             f"cmd ({result.command.vx:.2f}, {result.command.vy:.2f}, {result.command.wz:.2f})"
-            f"{' shielded' if result.shield_active else ''}"
+            f"{' shielded' if result.shield_active else ''}{' escaping (CBF infeasible)' if result.escape else ''}"
         )
         if p.arrival_tolerance_m > 0:
             dist = math.hypot(goal.x - robot.x, goal.y - robot.y)

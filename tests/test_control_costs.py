@@ -47,7 +47,8 @@ def _threads() -> Iterator[None]:
 
 def _ctx(poses0: tuple[float, float, float] = (0.0, 0.0, 0.0), goal: tuple[float, float] = (0.0, 0.0),
          goal_yaw: float | None = None, u: np.ndarray | None = None, pred: np.ndarray | None = None,
-         costmap: LocalCostmap | None = None, tau: float = 50.0, horizon: int = 2) -> CostContext:
+         costmap: LocalCostmap | None = None, tau: float = 50.0, horizon: int = 2,
+         goal_v: tuple[float, float] = (0.0, 0.0)) -> CostContext:
     """A context as the controller builds it, from plain numbers."""
     pred = np.zeros((0, horizon + 1, 2)) if pred is None else pred
     people = None
@@ -62,7 +63,7 @@ def _ctx(poses0: tuple[float, float, float] = (0.0, 0.0, 0.0), goal: tuple[float
                        costmap.origin_y, costmap.resolution, nx, ny)
     u_t = torch.zeros((3, horizon)) if u is None else torch.tensor(u, dtype=torch.float32)
     return CostContext(pose0=poses0, goal_xy=goal, goal_yaw=goal_yaw, u=u_t, pred=pred, people=people,
-                       costmap=costmap, grid=grid, tau=tau, dt=DT, horizon=horizon, device=CPU)
+                       costmap=costmap, grid=grid, tau=tau, dt=DT, horizon=horizon, device=CPU, goal_v=goal_v)
 
 
 def _workspace(poses: np.ndarray, accel: np.ndarray) -> Workspace:
@@ -119,6 +120,22 @@ def test_tracking_in_the_goal_frame() -> None:
     assert _three_forms(term, _ctx(goal=(1.0, 0.0), goal_yaw=math.pi / 2), poses2, accel)[0] == pytest.approx(20.0)
     poses3, accel3 = _random(16, 5, seed=1)
     _three_forms(term, _ctx(goal=(0.3, -0.2), goal_yaw=0.7, horizon=5), poses3, accel3)
+
+
+def test_tracking_follows_a_moving_goal_over_the_horizon() -> None:
+    # a goal at (0, 0) moving at (1, 0.5) m/s is at (dt, dt/2) after step 1 and (2 dt, dt) after step 2
+    term = TrackingCost(w_x=50.0, w_y=10.0, frame="odom")
+    moving = _ctx(goal=(0.0, 0.0), goal_v=(1.0, 0.5))
+    on_it = np.array([[[DT, DT / 2, 0.0], [2 * DT, DT, 0.0]]])
+    accel = np.zeros((3, 1, 2))
+    assert _three_forms(term, moving, on_it, accel)[0] == pytest.approx(0.0, abs=1e-6)
+    # standing on the goal's start is 50 (dt^2 + 4 dt^2) + 10 (dt^2 / 4 + dt^2) behind a moving goal
+    still = np.zeros((1, 2, 3))
+    assert _three_forms(term, moving, still, accel)[0] == pytest.approx((50 * 5 + 10 * 1.25) * DT * DT, rel=1e-5)
+    assert _three_forms(term, _ctx(goal=(0.0, 0.0)), still, accel)[0] == pytest.approx(0.0)  # the paper's cost
+    poses, accel5 = _random(16, 5, seed=2)
+    _three_forms(TrackingCost(frame="goal"), _ctx(goal=(0.3, -0.2), goal_yaw=0.7, horizon=5, goal_v=(1.1, -0.2)),
+                 poses, accel5)
 
 
 def test_facing_leaves_its_constant_to_the_offset() -> None:

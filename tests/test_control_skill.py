@@ -142,16 +142,27 @@ def test_goal_out_of_reach_stops(rig):
     assert "out of reach" in Runtime.blackboard_get("/stop_reason")
 
 
-def test_no_admissible_command_stops_and_reports_the_shield(rig):
+def test_no_admissible_command_escapes_rather_than_standing_in_the_way(rig):
     rt, io, _ = rig
-    # moving fast at someone who walks straight at the robot, too close to brake or dodge
+    # moving fast at someone who walks straight at the robot, too close to keep the condition:
+    # no command restores it in one step, but getting out of the way beats braking in place
     robot = RobotState(t=0.0, x=0.0, y=0.0, yaw=0.0, vx=1.6)
     person = Track(id=1, t=0.0, x=1.02, y=0.0, vx=-1.5, vy=0.0)
     _put(robot=robot, goal=Goal(4.0, 0.0, t=0.0), tracks=(person,), obstacles=None)
-    assert rt.tick_once() == Status.FAILURE
-    assert io.commands[-1].is_zero()
+    assert rt.tick_once() == Status.RUNNING
+    sent = io.commands[-1]
+    assert not sent.is_zero() and sent.vx < robot.vx  # slowing and turning away, not driving on
     assert Runtime.blackboard_get("/shield_active") is True
-    assert "CBF" in Runtime.blackboard_get("/stop_reason")
+    assert Runtime.blackboard_get("/stop_reason") == ""
+    p0 = np.array([0.0, 0.0])
+    q0, q1 = np.array([[1.02, 0.0]]), np.array([[1.02 - 0.15, 0.0]])  # the person one step on
+
+    def margin(cmd: VelocityCommand) -> float:
+        p1 = np.array(step_pose((0.0, 0.0, 0.0), np.array([cmd.vx, cmd.vy, cmd.wz]), 0.1)[:2])
+        return float(cbf_margin(p0, p1, q0, q1, 1.0, 0.2).min())
+
+    brake = VelocityCommand(max(robot.vx - 0.1 * 2.0, 0.0), 0.0, 0.0)  # the hardest brake the limits allow
+    assert margin(sent) > margin(brake)
 
 
 def test_bad_parameters_are_caught_when_the_tree_loads(tmp_path):

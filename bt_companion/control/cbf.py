@@ -79,6 +79,7 @@ class ShieldResult:
     active: bool  # the command differs from the nominal one
     feasible: bool  # some admissible command satisfies every person's condition
     min_margin: float  # worst-case h(x1) - (1-gamma) h(x0) of the returned command (inf: nobody near)
+    escape: bool = False  # infeasible, and the command moves away better than braking would
 
 
 def _circle_line_points(c: np.ndarray, rad: float, a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -222,7 +223,7 @@ def shield(
             return ShieldResult(brake, True, False, m_brake)
         out = brake.copy()
         out[:2] = escape[k]
-        return ShieldResult(out, True, False, float(m_escape[k]))
+        return ShieldResult(out, True, False, float(m_escape[k]), escape=True)
     u_ok, m_ok = u[ok], m[ok]
     best = int(np.argmin(np.sum((u_ok - u_nom[None, :]) ** 2, axis=1)))
     out = nominal.copy()

@@ -90,6 +90,12 @@ def unshielded(
     return ShieldResult(cmd, False, True, float(np.min(margins)))
 
 
+def _finite_pair(a: float, b: float) -> tuple[float, float]:
+    """A goal's velocity, or standing still when either part is not a finite number."""
+    a, b = float(a), float(b)
+    return (a, b) if math.isfinite(a) and math.isfinite(b) else (0.0, 0.0)
+
+
 def resolve_device(name: str) -> torch.device:
     """The torch device for a config value; a clear error when CUDA is asked for but absent."""
     if name == "auto":
@@ -112,12 +118,13 @@ class ControlResult:
     command: VelocityCommand
     nominal: VelocityCommand  # the MPPI command before the shield
     shield_active: bool
-    safe: bool  # False: no admissible command satisfied the CBF; ``command`` brakes
+    safe: bool  # False: no admissible command satisfied the CBF; ``command`` brakes or escapes
     cbf_margin: float  # worst h(x1) - (1-gamma) h(x0) of the command (inf with nobody near)
     trajectory: np.ndarray  # (T+1, 3) predicted x, y, yaw of the plan, row 0 = now
     min_cost: float
     used_best_sample: bool  # the weighted average was unsafe; the best sample was taken
     people: int  # how many people the CBF considered
+    escape: bool = False  # not safe, but ``command`` gets out of the violation faster than braking
 
 
 class MPPICBF:
@@ -303,6 +310,7 @@ class MPPICBF:
             min_cost=beta + self._offset,
             used_best_sample=used_best,
             people=len(people),
+            escape=res.escape,
         )
 
     # -- internals -----------------------------------------------------------------
@@ -367,7 +375,7 @@ class MPPICBF:
                 nx, ny = costmap.grid.shape
                 grid = GridRef(self._grid, costmap.origin_x, costmap.origin_y, costmap.resolution, nx, ny)
         return CostContext(
-            pose0=pose0, goal_xy=(float(goal.x), float(goal.y)),
+            pose0=pose0, goal_xy=(float(goal.x), float(goal.y)), goal_v=_finite_pair(goal.vx, goal.vy),
             goal_yaw=None if goal.yaw is None else float(goal.yaw), u=self.U.clone(), pred=pred,
             people=people, costmap=costmap, grid=grid, tau=cfg.tau, dt=cfg.dt, horizon=self._t, device=dev,
         )

@@ -94,6 +94,7 @@ class FollowStep:
     goal_xy: np.ndarray | None = None
     yaw: float | None = None
     message: str = ""
+    velocity: tuple[float, float] = (0.0, 0.0)  # how the goal moves: with the target (0 while standing)
 
 
 def nearest_member(robot_xy: np.ndarray, tracks: tuple[Track, ...], members: frozenset[int]) -> Track | None:
@@ -219,7 +220,9 @@ class PersonFollower:
             if self._side is None:
                 self._side = side_sign_for(self.config, target.position, self._heading, robot_xy)
         goal, yaw = clear_goal(target.position, self._heading, robot_xy, self._side or 1.0, obstacles, self.config)
-        return FollowStep(status, self.target_id, goal, yaw, message=f"{status} {self.target_id}")
+        moving = target.speed > STANDING_SPEED_MPS and bool(np.all(np.isfinite(target.velocity)))
+        velocity = (float(target.velocity[0]), float(target.velocity[1])) if moving else (0.0, 0.0)
+        return FollowStep(status, self.target_id, goal, yaw, message=f"{status} {self.target_id}", velocity=velocity)
 
     def _find_lost(self, t: float, tracks: tuple[Track, ...]) -> tuple[Track | None, str]:
         """The target re-acquired (a new track near its prediction), predicted, or None when given up."""

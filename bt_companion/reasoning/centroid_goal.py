@@ -77,7 +77,8 @@ def centroid_radius_goal(scene: Scene, members: frozenset[int], config: Centroid
         right = (yaw if yaw is not None else 0.0) - math.pi / 2
         direction = np.array([math.cos(right), math.sin(right)])
     x, y = centre + radius * direction
-    return Goal(x=float(x), y=float(y), yaw=yaw, t=scene.t, source=SOURCE)
+    vx, vy = (float(v[0]), float(v[1])) if yaw is not None and bool(np.all(np.isfinite(v))) else (0.0, 0.0)
+    return Goal(x=float(x), y=float(y), yaw=yaw, t=scene.t, source=SOURCE, vx=vx, vy=vy)  # moves with the group
 
 
 __all__ = ["SOURCE", "CentroidGoalConfig", "centroid_radius_goal"]

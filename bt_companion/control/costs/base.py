@@ -85,6 +85,7 @@ class CostContext:
     dt: float
     horizon: int
     device: torch.device
+    goal_v: tuple[float, float] = (0.0, 0.0)  # how the goal moves (odom m/s): the reference over the horizon
 
 
 @dataclass
