@@ -138,3 +138,11 @@ def test_an_offset_on_the_target_is_a_configuration_error() -> None:
         PersonFollowingConfig(offset_back_m=0.1, offset_side_m=0.1)
     with pytest.raises(ValueError, match="side"):
         PersonFollowingConfig(side="middle")
+
+
+def test_the_goal_moves_with_the_target_and_not_while_it_stands() -> None:
+    follower = PersonFollower()
+    step = follower.step(0.0, np.array([0.0, -1.8]), _group_at(0.0), MEMBERS)
+    assert step.velocity == pytest.approx((1.1, 0.0))  # the target's: MPPI tracks where the point will be
+    still = tuple(_walker(t.id, t.x, t.y, vx=0.0, t=1.0) for t in _group_at(0.0))
+    assert follower.step(1.0, np.array([0.0, -1.8]), still, MEMBERS).velocity == (0.0, 0.0)

@@ -153,3 +153,10 @@ def test_errors():
         SpaceParams(frame="polar")
     with pytest.raises(ValueError, match="delta"):
         SpaceParams(delta_m=0.0)
+
+
+def test_the_space_moves_with_its_group_and_stands_with_it():
+    walking = build_space(scene(person(1, 0.0, 0.0, 1.2, 0.1), person(2, 0.0, 0.8, 1.0, -0.1)), frozenset({1, 2}))
+    assert walking.velocity == pytest.approx((1.1, 0.0))  # the members' mean: the cells' velocity (a goal's)
+    standing = build_space(scene(person(1, 0.0, 0.0, 0.05, 0.0), person(2, 0.0, 0.8, 0.0, 0.04)), frozenset({1, 2}))
+    assert standing.velocity == (0.0, 0.0)  # below still_speed_mps: noise, the cells stay put
