@@ -17,6 +17,7 @@ from bt_companion.clock import ManualClock
 from bt_companion.errors import UserError
 from bt_companion.model import Group, VelocityCommand
 from bt_companion.reasoning.base import CellAnswer, GroupAnswer
+from bt_companion.reasoning.geometric import GeometricReasoner
 from bt_companion.reasoning.profiles import ReasonerProfile
 from bt_companion.reasoning.service import ReasonerService
 from bt_companion.reasoning.vlm import VlmReasoner
@@ -426,7 +427,10 @@ def test_the_service_filters_the_profiles_reasoner_never_the_fallback():
     f = Filter()
     service = ReasonerService(ReasonerProfile(name="vlm", backend="geometric"), ManualClock(0.0), reasoner_filter=f)
     assert f.seen == ["vlm"] and isinstance(service.reasoner, FaultyReasoner)
-    assert service.fallback is service.reasoner.inner and service.fallback_is_distinct
+    # the fallback is unfiltered, and an instance of its own: sharing the filtered one would let it
+    # remember answers (its last cell) that a replay of the run, with the answers replaced, never sees
+    assert isinstance(service.fallback, GeometricReasoner) and service.fallback is not service.reasoner.inner
+    assert service.fallback_is_distinct
     assert all(isinstance(ch._latency, FaultyLatency) for ch in service.channels.values())
     plain = ReasonerService(ReasonerProfile(name="vlm", backend="geometric"), ManualClock(0.0))
     assert plain.fallback is plain.reasoner and not plain.fallback_is_distinct

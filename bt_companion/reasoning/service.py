@@ -88,7 +88,13 @@ class ReasonerService:
             self.fallback = build_reasoner(fallback_profile())
         latency: dict[str, Any] = dict.fromkeys(QUESTIONS, profile.latency)  # a LatencySampler-like model
         if reasoner_filter is not None:  # after the fallback is chosen: the fallback is never filtered
+            own = self.reasoner
             self.reasoner = reasoner_filter.reasoner(profile, self.reasoner)
+            if fallback is None and self.is_geometric and self.reasoner is not own:
+                # the filter (faults, a replay) wraps or replaces the profile's answers: a fallback
+                # sharing the instance would remember answers (its last cell) that a replay of the
+                # run never sees, so it gets an instance of its own, the same in the run and the replay
+                self.fallback = build_reasoner(profile)
             latency = {q: reasoner_filter.latency(profile, q, profile.latency) for q in QUESTIONS}
         common: dict[str, Any] = {
             "deadline_s": profile.deadline_s,
