@@ -85,18 +85,18 @@ class FollowLeader(Skill):
         self._heading = StartingHeading(self._config)
 
     def update(self) -> Status:
-        robot = self._read("robot")
+        robot = self.read_input("robot")
         if not isinstance(robot, RobotState):
             self.feedback_message = "no robot state"
             self._drive(VelocityCommand.zero())
             return Status.FAILURE
-        tracks = self._read("tracks")
+        tracks = self.read_input("tracks")
         tracks = tuple(tracks) if isinstance(tracks, (tuple, list)) else ()
         planner = self._planner
         planner.observe(robot.position, tracks)
         now = self.clock.now()
         if planner.goal is None:
-            group = self._read("group")
+            group = self.read_input("group")
             if not isinstance(group, Group):
                 self.feedback_message = "no group yet"
                 self._drive(VelocityCommand.zero())
@@ -109,7 +109,7 @@ class FollowLeader(Skill):
             planner.goal = goal
             log.info(f"{self.name}: the robot's goal is ({goal[0]:.1f}, {goal[1]:.1f})")
             self._set_output("route_goal", Goal(x=float(goal[0]), y=float(goal[1]), t=now, source="pp_route"))
-        obstacles = self._read("obstacles")
+        obstacles = self.read_input("obstacles")
         points = obstacles if isinstance(obstacles, np.ndarray) else None
         step = planner.plan(robot.position, tracks, points)
         if self._config.controller == "social_force":
@@ -130,12 +130,6 @@ class FollowLeader(Skill):
         self._io.command(command)
         self._set_output("command", command)
 
-    def _read(self, port: str) -> object:
-        """An input, or None when absent (py_trees raises NotImplementedError for a None value)."""
-        try:
-            return self.read_input(port)
-        except NotImplementedError:
-            return None
 
 
 __all__ = ["FollowLeader"]

@@ -68,16 +68,16 @@ class FollowPerson(Skill):
         self._follower.reset()  # a new run chooses its own target
 
     def update(self) -> Status:
-        robot = self._read("robot")
+        robot = self.read_input("robot")
         if not isinstance(robot, RobotState):
             self.feedback_message = "no robot state"
             return Status.FAILURE
-        tracks = self._read("tracks")
+        tracks = self.read_input("tracks")
         tracks = tuple(tracks) if isinstance(tracks, (tuple, list)) else ()
-        group = self._read("group")
+        group = self.read_input("group")
         members = group.members if isinstance(group, Group) else None
         before = self._follower.target_id
-        obstacles = self._read("obstacles")
+        obstacles = self.read_input("obstacles")
         step = self._follower.step(self.clock.now(), robot.position, tracks, members,
                                    obstacles if isinstance(obstacles, np.ndarray) else None)
         if step.target_id is not None and step.target_id != before:
@@ -95,12 +95,6 @@ class FollowPerson(Skill):
                                       vx=step.velocity[0], vy=step.velocity[1]))
         return Status.SUCCESS
 
-    def _read(self, port: str) -> object:
-        """An input, or None when absent (py_trees raises NotImplementedError for a None value)."""
-        try:
-            return self.read_input(port)
-        except NotImplementedError:
-            return None
 
 
 __all__ = ["FollowPerson"]

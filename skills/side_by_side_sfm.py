@@ -108,13 +108,13 @@ class SideBySideSFM(Skill):
         return self._members
 
     def update(self) -> Status:
-        robot = self._read("robot")
-        tracks = self._read("tracks")
+        robot = self.read_input("robot")
+        tracks = self.read_input("tracks")
         tracks = tuple(tracks) if isinstance(tracks, (tuple, list)) else ()
         if not isinstance(robot, RobotState):
             return self._stop("no robot state")
         if self._members is None:
-            group = self._read("group")
+            group = self.read_input("group")
             if isinstance(group, Group) and len(group) > 0:
                 self._members = frozenset(group.members)
                 log.info(f"{self.name}: accompanying {sorted(self._members)} (fixed from now on)")
@@ -137,7 +137,7 @@ class SideBySideSFM(Skill):
         dt = self.params.nominal_dt_s if self._last_t is None else now - self._last_t
         dt = min(max(dt, 0.0), self.params.max_dt_s)
         self._last_t = now
-        obstacles = self._read("obstacles")
+        obstacles = self.read_input("obstacles")
         points = np.asarray(obstacles, dtype=float) if obstacles is not None else np.zeros((0, 2))
         result = social_force_step(robot, motion, tracks, points, self._sign, dt, self._config, self._limits)
         self._send(result.command)
@@ -155,12 +155,6 @@ class SideBySideSFM(Skill):
             # preempted: the next activation integrates from its own first tick, not across the gap
             self._last_t = None
 
-    def _read(self, port: str) -> object:
-        """An input, or None when absent or None on the blackboard (py_trees raises for a None value)."""
-        try:
-            return self.read_input(port)
-        except NotImplementedError:
-            return None
 
     def _stop(self, reason: str) -> Status:
         self._send(VelocityCommand.zero())

@@ -217,8 +217,8 @@ class TrackWithMPPICBF(Skill):
     # -- tick ----------------------------------------------------------------------
     def update(self) -> Status:
         p = self.params
-        goal = self._read("goal")
-        robot = self._read("robot")
+        goal = self.read_input("goal")
+        robot = self.read_input("robot")
         if not isinstance(robot, RobotState):
             return self._stop("no robot state")
         if not isinstance(goal, Goal):
@@ -230,7 +230,7 @@ class TrackWithMPPICBF(Skill):
             return self._stop(f"goal is {now - goal.t:.2f} s old (limit {p.goal_timeout_s} s)")
         tracks = self._read_tracks()
         try:
-            costmap = self._local_costmap(robot, self._read("obstacles"))
+            costmap = self._local_costmap(robot, self.read_input("obstacles"))
             problem = self.controller.goal_problem(robot, goal, costmap, p.max_goal_distance_m)
             if problem is not None:
                 return self._stop(problem)
@@ -265,20 +265,10 @@ class TrackWithMPPICBF(Skill):
             self._controller.reset()
 
     # -- helpers -------------------------------------------------------------------
-    def _read(self, port: str) -> object:
-        """An input, or None when it is absent or None on the blackboard.
-
-        py_trees 2.6 raises NotImplementedError for a key that holds None; for a controller
-        that must stop rather than crash, "None" and "missing" mean the same thing.
-        """
-        try:
-            return self.read_input(port)
-        except NotImplementedError:
-            return None
 
     def _read_tracks(self) -> tuple[Track, ...]:
         """The tracks input as a tuple (none: nobody to protect)."""
-        tracks = self._read("tracks")
+        tracks = self.read_input("tracks")
         return tuple(tracks) if isinstance(tracks, (tuple, list)) else ()
 
     def _local_costmap(self, robot: RobotState, obstacles: object) -> LocalCostmap | None:

@@ -308,6 +308,8 @@ class Skill(BehaviourWithPorts):
             return self.get_input(port)
         except py_trees.ports.NoDataAvailable:
             return default
+        except NotImplementedError:  # py_trees 2.6 raises this for a key that holds None: "nothing there" too
+            return default
 
 
 __all__ = [
