@@ -93,29 +93,51 @@ REASONER_STATS_KEY = "/reasoner_stats"
 MATCH_GATE_M = 1.0
 
 
+def assign_tracks(tracks: tuple[Track, ...], sim: Simulation) -> dict[int, int]:
+    """Track ID -> ground-truth person ID of the present person it sits on (Hungarian, 1 m gate).
+
+    In oracle mode track IDs are the true IDs. A track on nobody is left out.
+    """
+    if sim.config.perception == "oracle":
+        return {tr.id: tr.id for tr in tracks}
+    present = [i for i in range(len(sim.ids)) if sim.people.present[i]]
+    if not tracks or not present:
+        return {}
+    rot, trans = sim.robot.world_to_odom()
+    truth_xy = sim.people.pos[present] @ rot.T + trans
+    txy = np.array([tr.position for tr in tracks])
+    cost = np.linalg.norm(txy[:, None, :] - truth_xy[None, :, :], axis=2)
+    rows, cols = linear_sum_assignment(cost)
+    return {tracks[r].id: sim.ids[present[c]] for r, c in zip(rows, cols, strict=True) if cost[r, c] <= MATCH_GATE_M}
+
+
 def map_to_truth(ids: frozenset[int], tracks: tuple[Track, ...] | None, sim: Simulation) -> frozenset[int]:
     """Track IDs -> ground-truth person IDs by position (see module doc); unmatched IDs -> negative."""
     if tracks is None or sim.config.perception == "oracle":
         return ids
-    present = [i for i in range(len(sim.ids)) if sim.people.present[i]]
     by_id = {tr.id: tr for tr in tracks}
-    wanted = [by_id[i] for i in ids if i in by_id]
-    out = {-(i + 1) for i in ids if i not in by_id}
-    if wanted and present:
-        rot, trans = sim.robot.world_to_odom()
-        truth_xy = sim.people.pos[present] @ rot.T + trans
-        txy = np.array([tr.position for tr in wanted])
-        cost = np.linalg.norm(txy[:, None, :] - truth_xy[None, :, :], axis=2)
-        rows, cols = linear_sum_assignment(cost)
-        matched = set()
-        for r, c in zip(rows, cols, strict=True):
-            if cost[r, c] <= MATCH_GATE_M:
-                out.add(sim.ids[present[c]])
-                matched.add(r)
-        out |= {-(wanted[r].id + 1) for r in range(len(wanted)) if r not in matched}
-    else:
-        out |= {-(tr.id + 1) for tr in wanted}
-    return frozenset(out)
+    wanted = tuple(by_id[i] for i in ids if i in by_id)
+    matched = assign_tracks(wanted, sim)
+    return frozenset({-(i + 1) for i in ids if i not in by_id}
+                     | {matched.get(tr.id, -(tr.id + 1)) for tr in wanted})
+
+
+class SimTruth:
+    """The simulator's ground truth, as a reasoner that answers from it reads it (``Context.truth``).
+
+    The simulated VLM (``sim/simulated_vlm.py``) asks who, of the tracks it is shown, is a true
+    companion now; it runs on the tick's thread, so "now" is the scene's time. ``seed`` is the
+    episode's, so its share of wrong answers differs per seed and repeats for the same one.
+    """
+
+    def __init__(self, sim: Simulation) -> None:
+        self._sim = sim
+        self.seed = sim.seed
+
+    def companion_tracks(self, tracks: tuple[Track, ...]) -> frozenset[int]:
+        """The IDs of ``tracks`` that sit on a present companion member."""
+        companions = self._sim.companions()
+        return frozenset(tid for tid, pid in assign_tracks(tuple(tracks), self._sim).items() if pid in companions)
 
 
 def _vlm_steered(goal: Any) -> bool:
@@ -263,7 +285,7 @@ def run_episode(
                    perception=perception, rate_hz=rate_hz, duration_s=duration_s, gate=gate,
                    faults_file=plan.source if plan is not None else None, config=_loggable(config))
         context = Context(io=io, clock=clock, config=dict(config or {}),
-                          reasoner_filter=chain_filters(reasoner_filter, sim.faults))
+                          reasoner_filter=chain_filters(reasoner_filter, sim.faults), truth=SimTruth(sim))
         context.services[DECISIONS_KEY] = log
         runtime = Runtime(tree=loaded, context=context, rate_hz=rate_hz)
         if gated is not None:

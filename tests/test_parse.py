@@ -117,11 +117,16 @@ def test_rejection_counter():
 # -- prompts ------------------------------------------------------------------------------
 def test_installed_prompts_load_and_render():
     group = load_prompt("identify_group")
-    texts = group.render(n_people=3, ids="1, 2, 5", previous="1, 2", t="3.0")
+    texts = group.render(n_people=3, ids="1, 2, 5", previous="1, 2", t="3.0", trail_s="4", together_m="2.5",
+                         speed_diff_mps="0.6", max_chars="20000")
     assert texts.version == group.version_tag == f"identify_group@{group.version}"
     assert "$" not in texts.user and "1, 2, 5" in texts.user and "Previous group: 1, 2." in texts.user
     assert "Step 1." in texts.user and "Example." in texts.user
-    cell = load_prompt("select_cell").render(N=9, M=8, members="1, 2", previous="row 2, column 4", t="1.0")
+    cell = load_prompt("select_cell").render(
+        N=9, M=8, members="1, 2", previous="row 2, column 4", t="1.0", trail_s="4", cell_m="0.5",
+        person_clearance_m="1", person_clearance_cells="2", obstacle_clearance_m="0.6",
+        obstacle_clearance_cells="1.2", max_chars="20000",
+    )
     assert "9 columns by 8 rows" in cell.user and '"row": <1..8>' in cell.user
     with pytest.raises(ValueError, match="missing"):
         group.render(n_people=3, ids="1", t="0")

@@ -351,7 +351,7 @@ def test_select_cell_fails_when_no_cell_is_safe(tmp_path):
         rt.shutdown()
 
 
-def test_select_cell_answer_about_another_group_is_not_used(tmp_path):
+def test_select_cell_answer_is_carried_over_a_leaver_but_not_to_another_group(tmp_path):
     clock = ManualClock(5.0)
     vlm = StandInVlm()
     vlm.mode = "ok"
@@ -362,7 +362,15 @@ def test_select_cell_answer_about_another_group_is_not_used(tmp_path):
         rt.tick_once()
         wait_for(lambda: service.channels["cell"].poll() is not None or service.channels["cell"].latest)
         vlm.mode = "slow"  # the question about the new group is asked but not yet answered
-        publish(scene_at(clock.now()), frozenset({1, 2}))  # member 3 left; no requery yet
+        answered = service.channels["cell"].latest.answer.cell
+        _, _, asked_space, _ = service.channels["cell"].latest.request
+        publish(scene_at(clock.now()), frozenset({1, 2}))  # member 3 left; the new question is not answered yet
+        rt.tick_once()
+        assert get("/cell_source") == "vlm:openai"  # the answer, carried to its place beside the smaller group
+        cell, space = get("/cell"), get("/space")
+        place = asked_space.to_local(np.array([answered.x, answered.y]))
+        assert np.linalg.norm(space.to_local(np.array([cell.x, cell.y])) - place) <= 0.5 * np.sqrt(2) + 1e-9
+        publish(scene_at(clock.now()), frozenset({9}))  # a group of other people altogether
         rt.tick_once()
         assert get("/cell_source") == "geometric (fallback: answer is about another group)"
         assert isinstance(get("/cell"), Cell)

@@ -82,9 +82,12 @@ def test_space_image_marks_unsafe_cells_and_labels_indices():
     previous = next(c for c in space.safe_cells() if c.row == 1)
     img = render.render_space_image(scene, group, space, previous=previous)
     lay = render.SpaceLayout.of(space.n_cols, space.n_rows)
-    assert img.shape[1] == lay.width and img.shape[0] == lay.height + 44  # + legend footer
+    assert img.shape[1] == lay.width and img.shape[0] == lay.height + render.FOOTER_PX  # + legend footer
     robot_d = np.linalg.norm(space.centres - scene.robot.position, axis=2)
-    clear_of_people = (space.person_distance > 0.45) & (robot_d > 0.75)  # nothing drawn over the probe
+    trail_pts = np.vstack([tr.history[:, 1:3] for tr in scene.tracks])
+    trail_d = np.min(np.linalg.norm(space.centres[:, :, None, :] - trail_pts[None, None], axis=3), axis=2)
+    # nothing drawn over the probe: no person, robot or trail near the cell
+    clear_of_people = (space.person_distance > 0.45) & (robot_d > 0.75) & (trail_d > 0.4)
     checked = 0
     for row in range(1, space.n_rows + 1):
         for col in range(1, space.n_cols + 1):

@@ -13,7 +13,8 @@ from reasoning_helpers import SimpleGrid, group_scene
 from bt_companion.errors import ConfigError
 from bt_companion.model import Group
 from bt_companion.reasoning.gemini_backend import GeminiBackend
-from bt_companion.reasoning.vlm import VlmReasoner
+from bt_companion.reasoning.prompt_examples import group_example_png
+from bt_companion.reasoning.vlm import EXAMPLE_CAPTION, REAL_CAPTION, VlmReasoner
 
 KEY = "AIza-test-key-0123456789"
 
@@ -62,11 +63,17 @@ def test_group_answer_and_request(mock, reasoner):
     assert "gemini-2.5-flash-lite:generateContent" in str(req.url)
     assert req.headers["x-goog-api-key"] == KEY
     body = json.loads(req.content)
-    parts = body["contents"][0]["parts"]
-    image = next(p["inlineData"] for p in parts if "inlineData" in p)
-    assert image.get("mimeType", image.get("mime_type")) == "image/png"
-    data = image["data"]  # the SDK sends URL-safe base64 without padding
-    assert base64.urlsafe_b64decode(data + "=" * (-len(data) % 4))[:4] == b"\x89PNG"
+    parts = [p for c in body["contents"] for p in c["parts"]]
+    # caption, example picture, caption, real picture, then the prompt
+    kinds = ["image" if "inlineData" in p else p.get("text", "")[:14] for p in parts]
+    assert kinds[:4] == [EXAMPLE_CAPTION[:14], "image", REAL_CAPTION[:14], "image"], kinds
+    pngs = []
+    for image in (p["inlineData"] for p in parts if "inlineData" in p):
+        assert image.get("mimeType", image.get("mime_type")) == "image/png"
+        data = image["data"]  # the SDK sends URL-safe base64 without padding
+        pngs.append(base64.urlsafe_b64decode(data + "=" * (-len(data) % 4)))
+        assert pngs[-1][:4] == b"\x89PNG"
+    assert len(pngs) == 2 and pngs[0] == group_example_png(256, reasoner.trail_s) and pngs[0] != pngs[1]
     assert any("Previous group: none" in p.get("text", "") for p in parts)
     config = body["generationConfig"]
     assert config["responseMimeType"] == "application/json"

@@ -15,7 +15,9 @@ from reasoning_helpers import SimpleGrid, group_scene
 from bt_companion.errors import ConfigError
 from bt_companion.model import Cell, Group
 from bt_companion.reasoning.openai_backend import OpenAIBackend
-from bt_companion.reasoning.vlm import VlmReasoner
+from bt_companion.reasoning.prompt_examples import cell_example_png, group_example_png
+from bt_companion.reasoning.prompts import load_prompt
+from bt_companion.reasoning.vlm import EXAMPLE_CAPTION, REAL_CAPTION, VlmReasoner, VlmRequest
 
 KEY = "sk-test-0123456789abcdef"
 
@@ -110,7 +112,7 @@ def test_good_group_answer_and_request_shape(server, reasoner_for):
     answer = reasoner.identify_group(scene, previous=Group(frozenset({1, 2}), 9.0))
     assert answer.ok, answer.error
     assert answer.group.members == frozenset({1, 2, 3})
-    assert answer.t == scene.t and answer.prompt_version == "identify_group@1"
+    assert answer.t == scene.t and answer.prompt_version == load_prompt("identify_group").version_tag
     assert answer.reasoning.startswith("1, 2 and 3")
     assert answer.backend.endswith("openai:test-vlm")
 
@@ -118,11 +120,20 @@ def test_good_group_answer_and_request_shape(server, reasoner_for):
     assert body["model"] == "test-vlm"
     system, user = body["messages"]
     assert system["role"] == "system"
-    text, image = user["content"]
+    # the prompt, then the example's picture and the real one, each after a caption saying which
+    text, ex_caption, ex_image, real_caption, real_image = user["content"]
+    assert [p["type"] for p in user["content"]] == ["text", "text", "image_url", "text", "image_url"]
     assert "1, 2, 3, 9, 12" in text["text"] and "Previous group: 1, 2." in text["text"]
-    url = image["image_url"]["url"]
-    assert url.startswith("data:image/png;base64,")
-    assert base64.b64decode(url.split(",", 1)[1])[:8] == b"\x89PNG\r\n\x1a\n"
+    assert "FIRST image" in text["text"] and "SECOND image" in text["text"]
+    assert ex_caption["text"] == EXAMPLE_CAPTION and real_caption["text"] == REAL_CAPTION
+    pngs = []
+    for image in (ex_image, real_image):
+        url = image["image_url"]["url"]
+        assert url.startswith("data:image/png;base64,")
+        pngs.append(base64.b64decode(url.split(",", 1)[1]))
+        assert pngs[-1][:8] == b"\x89PNG\r\n\x1a\n"
+    assert pngs[0] == group_example_png(256, reasoner.trail_s)  # the cached example picture, at the same size
+    assert pngs[0] != pngs[1]
     fmt = body["response_format"]
     assert fmt["type"] == "json_schema"
     assert list(fmt["json_schema"]["schema"]["properties"]) == ["reasoning", "members"]
@@ -141,7 +152,10 @@ def test_good_cell_answer_fenced(server, reasoner_for):
     schema = server.requests[-1]["response_format"]["json_schema"]["schema"]
     assert list(schema["properties"]) == ["reasoning", "row", "col"]
     assert schema["properties"]["row"]["maximum"] == grid.n_rows
-    assert "row 2, column 4" in server.requests[-1]["messages"][1]["content"][0]["text"]
+    content = server.requests[-1]["messages"][1]["content"]
+    assert "row 2, column 4" in content[0]["text"]
+    images = [base64.b64decode(p["image_url"]["url"].split(",", 1)[1]) for p in content if p["type"] == "image_url"]
+    assert len(images) == 2 and images[0] == cell_example_png(4.0) and images[0] != images[1]
 
 
 @pytest.mark.parametrize(
@@ -269,3 +283,33 @@ def test_skill_with_openai_profile_from_config(server, monkeypatch, tmp_path):
         assert len(server.requests) == 1
     finally:
         rt.shutdown()
+
+
+def test_single_picture_request_sends_one_image_without_captions():
+    """A request without an example picture is sent as before: the text, then one image."""
+    backend = OpenAIBackend(base_url="http://127.0.0.1:9/v1", model="m")
+    png = b"\x89PNG\r\n\x1a\nfake"
+    user = backend.build_messages(VlmRequest("s", "u", png, "n", {}))[1]
+    assert [p["type"] for p in user["content"]] == ["text", "image_url"]
+    backend.close()
+
+
+def test_client_that_sees_no_images_gets_neither_picture(server, reasoner_for):
+    """``sees_images = False`` (the simulated VLM): no real picture and no example picture."""
+    seen: list[VlmRequest] = []
+
+    class Blind:
+        name = "blind"
+        sees_images = False
+
+        def complete(self, request: VlmRequest) -> str:
+            seen.append(request)
+            return json.dumps({"reasoning": "r", "members": [1]})
+
+    reasoner = VlmReasoner(Blind(), image_px=256)
+    assert reasoner.identify_group(group_scene(), None).ok
+    seen_cell = reasoner.select_cell(group_scene(), Group(frozenset({1, 2, 3}), 10.0), SimpleGrid(), None)
+    assert seen_cell.error  # the blind client answered a group: rejected, but the request was made
+    for request in seen:
+        assert request.image_png == b"" and request.example_png == b"" and request.images() == []
+        assert "FIRST image" not in request.user

@@ -13,9 +13,11 @@ transformers = pytest.importorskip("transformers")
 
 from bt_companion.errors import ConfigError  # noqa: E402
 from bt_companion.reasoning.parse import REASONS  # noqa: E402
+from bt_companion.reasoning.prompt_examples import group_example_png  # noqa: E402
+from bt_companion.reasoning.prompts import load_prompt  # noqa: E402
 from bt_companion.reasoning.render import encode_png, render_group_image  # noqa: E402
 from bt_companion.reasoning.transformers_backend import IMAGE_TOKEN, TransformersBackend  # noqa: E402
-from bt_companion.reasoning.vlm import VlmReasoner, VlmRequest  # noqa: E402
+from bt_companion.reasoning.vlm import EXAMPLE_CAPTION, REAL_CAPTION, VlmReasoner, VlmRequest  # noqa: E402
 
 SPECIALS = ["<|endoftext|>", "<|im_start|>", "<|im_end|>", "<|vision_start|>", "<|vision_end|>",
             "<|image_pad|>", "<|video_pad|>"]
@@ -91,11 +93,36 @@ def test_one_real_generate_through_the_reasoner(backend):
     reasoner = VlmReasoner(backend, image_px=256)
     answer = reasoner.identify_group(group_scene(), previous=None)
     # A random model writes random bytes: the answer must be rejected with a named reason, never used.
-    assert answer.prompt_version == "identify_group@1"
+    assert answer.prompt_version == load_prompt("identify_group").version_tag
     assert answer.latency_s > 0.0 and answer.backend.startswith("transformers")
     assert not answer.ok and answer.group is None
     assert answer.error.split(":")[0] in REASONS
     assert reasoner.rejections.rejected == 1
+
+
+def test_encode_two_images_example_first(backend):
+    """Example and real picture: one pad-token run per image, in order, each after its caption."""
+    real = encode_png(render_group_image(group_scene(), size_px=256))
+    example = group_example_png(256, 4.0)
+    inputs = backend.encode(VlmRequest("sys", "user text", real, "s", {}, example_png=example))
+    grid = inputs["image_grid_thw"]
+    assert grid.shape[0] == 2
+    pad = backend.tokenizer.convert_tokens_to_ids(IMAGE_TOKEN)
+    ids = inputs["input_ids"][0].tolist()
+    runs, k = [], 0
+    while k < len(ids):  # lengths of the runs of consecutive pad tokens
+        if ids[k] == pad:
+            j = k
+            while j < len(ids) and ids[j] == pad:
+                j += 1
+            runs.append(j - k)
+            k = j
+        else:
+            k += 1
+    assert runs == [int(g.prod()) // 4 for g in grid]
+    assert inputs["pixel_values"].shape[0] == int(grid.prod(dim=1).sum())
+    text = backend.tokenizer.decode(inputs["input_ids"][0])
+    assert text.index(EXAMPLE_CAPTION) < text.index(REAL_CAPTION) < text.index("user text")
 
 
 def test_decoding_a_valid_answer(backend, monkeypatch):

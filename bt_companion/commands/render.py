@@ -32,6 +32,7 @@ from bt_companion.model import Group, Scene, VelocityCommand, wrap_angle
 
 PACE_GAP_M = 1.2
 PACE_STEP_S = 0.1
+TRAIL_S = 4.0  # seconds of path drawn, as VlmReasoner's default
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -77,7 +78,7 @@ def _pace(sim, io) -> None:
 def run(args: argparse.Namespace) -> int:
     from bt_companion.reasoning import render
     from bt_companion.reasoning.geometric import GeometricReasoner
-    from bt_companion.reasoning.prompts import format_ids, load_prompt
+    from bt_companion.reasoning.prompts import cell_values, format_ids, group_values, load_prompt
     from bt_companion.sim.scenario import load_scenario
     from bt_companion.sim.sim_io import SimClock, SimIO
     from bt_companion.sim.simulation import SimConfig, Simulation
@@ -108,11 +109,9 @@ def run(args: argparse.Namespace) -> int:
     stem = f"t{args.t:g}"
     robot_trail = np.array(trail, dtype=float).reshape(-1, 3)
     group_png = out / f"group_{stem}.png"
-    _write(group_png, render.render_group_image(scene, robot_trail=robot_trail, size_px=args.size))
+    _write(group_png, render.render_group_image(scene, robot_trail=robot_trail, size_px=args.size, trail_s=TRAIL_S))
     ids = sorted(scene.track_ids)
-    texts = load_prompt("identify_group").render(
-        n_people=len(ids), ids=format_ids(ids), previous="none (first question)", t=f"{scene.t:.1f}"
-    )
+    texts = load_prompt("identify_group").render(**group_values(scene, None, trail_s=TRAIL_S))
     _write_text(out / f"group_{stem}.txt", texts)
     print(f"wrote {group_png} ({len(ids)} people; true companions {format_ids(truth)})")
 
@@ -127,11 +126,8 @@ def run(args: argparse.Namespace) -> int:
     group = Group(frozenset(members), scene.t)
     space = build_space(scene, group)
     space_png = out / f"space_{stem}.png"
-    _write(space_png, render.render_space_image(scene, group, space))
-    texts = load_prompt("select_cell").render(
-        N=space.n_cols, M=space.n_rows, members=format_ids(members), previous="none (first question)",
-        t=f"{scene.t:.1f}",
-    )
+    _write(space_png, render.render_space_image(scene, group, space, robot_trail=robot_trail, trail_s=TRAIL_S))
+    texts = load_prompt("select_cell").render(**cell_values(scene, group, space, None, trail_s=TRAIL_S))
     _write_text(out / f"space_{stem}.txt", texts)
     unsafe = int(space.unsafe.sum())
     print(f"wrote {space_png} ({space.n_cols} columns x {space.n_rows} rows, {unsafe} unsafe; "

@@ -36,6 +36,8 @@ In = TypeVar("In")  # the per-tick inputs of a question
 K = TypeVar("K")
 V = TypeVar("V")
 
+#: The age limit of a plain geometric profile's own answers (it answers every period, at once).
+OWN_MAX_AGE_S = 5.0
 PERIOD_EPS_S = 1e-9  # clocks that add 0.1 s steps drift by ~1e-15; "period is up" must hold at the period
 
 
@@ -62,6 +64,9 @@ class AskConfig:
     """The knobs every question shares (tree parameters of every reasoner skill)."""
 
     period_s: float | None = setting(None, "re-ask this often (default: the profile's period_s)", minimum=0.0)
+    max_age_s: float | None = setting(None, "use an answer until it is this old (default: the question's own, "
+                                            "30 s for the group, 10 s for the cell; a profile's max_age_s caps it)",
+                                      above=0.0)
     fallback_period_s: float = setting(0.5, "recompute the geometric fallback this often while in force",
                                        minimum=0.0)
 
@@ -145,6 +150,11 @@ class Question(ABC, Generic[In, T]):
     """The rules for one question (see the module docstring); a subclass per question."""
 
     name: ClassVar[str]  # the service's channel: "group" or "cell"
+    #: How long another reasoner's (a VLM's) answer stays usable unless the skill sets
+    #: ``max_age_s``: what the question is about decides it (who is in the group changes slowly;
+    #: where to stand, with the formation). The geometric reasoner's own answers, asked every
+    #: period and answered at once, keep :data:`OWN_MAX_AGE_S`.
+    default_max_age_s: ClassVar[float] = 10.0
 
     def __init__(self, config: AskConfig) -> None:
         self.config = config
@@ -155,6 +165,7 @@ class Question(ABC, Generic[In, T]):
         self.profile = ""  # the reasoner profile asked, for the log
         self.now = 0.0  # the clock at the current step
         self._last_requery = 0
+        self.distinct = True  # the answers come from another reasoner than the fallback (set each step)
         self._fallback_on: bool | None = None
         self._logged_error: str | None = None
 
@@ -162,6 +173,7 @@ class Question(ABC, Generic[In, T]):
     def step(self, service: ServiceLike, tick: In, requery: int, now: float) -> Choice[T]:
         """One tick of the question: poll, note triggers, choose, maybe ask, record the source."""
         self.now = now
+        self.distinct = service.fallback_is_distinct
         channel = service.channels[self.name]
         self._collect(channel, channel.poll())
         if requery != self._last_requery or self.changed(tick):
@@ -188,7 +200,7 @@ class Question(ABC, Generic[In, T]):
     def choose(self, service: ServiceLike, tick: In, now: float) -> Choice[T]:
         """The reasoner's answer while fresh and valid -> the geometric fallback -> ``when_none``."""
         channel = service.channels[self.name]
-        fresh = channel.fresh(now)
+        fresh = channel.fresh(now, self.max_age_s(channel))
         if fresh is not None:
             verdict = self.accept(fresh, tick)
             if not isinstance(verdict, Rejected):
@@ -207,6 +219,12 @@ class Question(ABC, Generic[In, T]):
         if not service.fallback_is_distinct:  # a plain geometric profile: its own answer, not a fallback
             return Choice(value, service.label, False)
         return Choice(value, f"geometric (fallback: {why})", True)
+
+    def max_age_s(self, channel: QuestionChannel[Any]) -> float:
+        """The age limit of this question's answers: its own (or the skill's), capped by the profile's."""
+        default = self.default_max_age_s if self.distinct else OWN_MAX_AGE_S
+        own = self.config.max_age_s if self.config.max_age_s is not None else default
+        return min(own, channel.max_age_s)
 
     def _collect(self, channel: QuestionChannel[Any], delivered: Delivered[Any] | None) -> bool:
         """Log what a poll brought (an answer, or why none came); True if an answer was delivered."""

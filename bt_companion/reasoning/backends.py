@@ -107,6 +107,21 @@ class ReasonerBackend:
         """The Reasoner (``identify_group``, ``select_cell``, ``name``) for validated ``options``."""
         raise NotImplementedError(f"reasoner backend {type(self).__name__} does not define build()")
 
+    #: The backend answers from the simulator's ground truth (the ``simulated`` VLM): it is built
+    #: with :meth:`build_with_truth`, and only where the run offers the truth (``Context.truth``).
+    needs_truth: ClassVar[bool] = False
+
+    def build_with_truth(self, options: Any, profile: ProfileInfo, truth: Any) -> Any:
+        """The Reasoner of a :attr:`needs_truth` backend, answering from ``truth``."""
+        raise NotImplementedError(f"reasoner backend {type(self).__name__} does not define build_with_truth()")
+
+    def default_latency(self, options: Any) -> Any:
+        """The latency model (``LatencySampler``-like) of a profile that sets no ``latency``, or None.
+
+        A simulated backend's preset sets one; real backends have none (their latency is real).
+        """
+        return None
+
     # -- declared options --------------------------------------------------------------------
     @classmethod
     def option_settings(cls) -> dict[str, DeclaredSetting]:

@@ -48,7 +48,7 @@ class GeminiReasonerBackend(VlmReasonerBackend):
 
 
 class GeminiBackend:
-    """``models.generate_content`` with an inline PNG part and a JSON-schema answer.
+    """``models.generate_content`` with inline PNG parts (example, then real) and a JSON-schema answer.
 
     ``http_client`` (an httpx or httpx2 ``Client``) goes to ``HttpOptions.httpx_client``:
     tests pass one with a mock transport, deployments may pass one with a proxy.
@@ -109,7 +109,14 @@ class GeminiBackend:
             response_json_schema=request.schema,
             **self._config_kwargs,
         )
-        contents = [types.Part.from_bytes(data=request.image_png, mime_type="image/png"), request.user]
+        # The pictures (example first, each after its caption), then the user's text, as before
+        # with a single picture: Gemini's guide puts an image ahead of the text that asks about it.
+        contents: list[Any] = []
+        for caption, png in request.images():
+            if caption:
+                contents.append(caption)
+            contents.append(types.Part.from_bytes(data=png, mime_type="image/png"))
+        contents.append(request.user)
         try:
             response = self._client.models.generate_content(model=self.model, contents=contents, config=config)
         except self._errors as exc:

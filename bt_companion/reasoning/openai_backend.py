@@ -82,7 +82,7 @@ class OpenAIReasonerBackend(VlmReasonerBackend):
 
 
 class OpenAIBackend:
-    """Chat completions with the picture as a base64 PNG data URL and a JSON-schema answer.
+    """Chat completions with the pictures as base64 PNG data URLs and a JSON-schema answer.
 
     ``response_format``: ``json_schema`` (structured output, reasoning first; OpenAI, vLLM,
     Ollama, llama.cpp, LM Studio, Gemini's endpoint), ``json_object`` for servers that only
@@ -158,17 +158,17 @@ class OpenAIBackend:
         return None
 
     def build_messages(self, request: VlmRequest) -> list[dict[str, Any]]:
-        """System text, then the user's text and the image as a ``data:image/png;base64`` URL."""
-        url = "data:image/png;base64," + base64.b64encode(request.image_png).decode("ascii")
+        """System text, then the user's text and the pictures as ``data:image/png;base64`` URLs:
+        the example's first and the real one second, each after a text part that says which."""
+        content: list[dict[str, Any]] = [{"type": "text", "text": request.user}]
+        for caption, png in request.images():
+            if caption:
+                content.append({"type": "text", "text": caption})
+            url = "data:image/png;base64," + base64.b64encode(png).decode("ascii")
+            content.append({"type": "image_url", "image_url": {"url": url}})
         return [
             {"role": "system", "content": request.system},
-            {
-                "role": "user",
-                "content": [
-                    {"type": "text", "text": request.user},
-                    {"type": "image_url", "image_url": {"url": url}},
-                ],
-            },
+            {"role": "user", "content": content},
         ]
 
     def complete(self, request: VlmRequest) -> str:

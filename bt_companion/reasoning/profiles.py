@@ -17,7 +17,8 @@ A profile's ``backend`` names a plugin of the entry-point group ``bt_companion.r
 ranges, and this module checks a profile against that declaration without knowing any
 backend. Besides the backend's own options, every profile may set how the worker treats it:
 ``deadline_s`` (abandon a request after this), ``max_age_s`` (use an answer while it is at
-most this old), ``period_s`` (how often the skills re-ask) and ``latency`` (a latency model
+most this old; unset, each question keeps its own limit: 30 s for the group, 10 s for the
+cell), ``period_s`` (how often the skills re-ask) and ``latency`` (a latency model
 in sim time, for the sim only)::
 
     latency: 1.12                                    # fixed seconds
@@ -59,6 +60,8 @@ PAPER_LATENCY_S = {
     "qwen2.5-vl-7b": 0.7,
 }
 PAPER_LATENCY_CV = 0.25
+#: The paper's VLM latency against group size (members, mean s): 1.07 s at 3, 1.67 s at 7, 2.77 s at 12.
+PAPER_GROUP_SIZE_LATENCY_S = ((3, 1.07), (7, 1.67), (12, 2.77))
 #: Seconds a latency model, a deadline, an answer's age or a re-ask period may be at most: more
 #: is a typo (an hour per VLM answer), and unbounded values overflow (3 x 1e308 is inf).
 MAX_SECONDS = 3600.0
@@ -168,15 +171,56 @@ class LatencyModel:
 
 
 @dataclass(frozen=True)
+class GroupSizeLatency:
+    """A latency that grows with the size of the group asked about (the paper's group-size study).
+
+    The mean is interpolated linearly through the paper's points (:data:`PAPER_GROUP_SIZE_LATENCY_S`;
+    5 members: 1.37 s, 9: 2.11 s) and held flat beyond them; each draw is lognormal with the
+    presets' coefficient of variation. The size is that of the group the request names (the
+    cell question's group, the group question's group in force), or the number of tracks in the
+    scene when there is none yet: more people in the picture, more tokens to read and write.
+    """
+
+    points: tuple[tuple[int, float], ...] = PAPER_GROUP_SIZE_LATENCY_S
+    cv: float = PAPER_LATENCY_CV
+
+    def mean_for(self, n_people: int) -> float:
+        sizes, means = zip(*self.points, strict=True)
+        return float(np.interp(n_people, sizes, means))
+
+    @staticmethod
+    def size_of(request: tuple[Any, ...]) -> int:
+        group = request[1] if len(request) > 1 else None
+        members = getattr(group, "members", None)
+        if members:
+            return len(members)
+        scene = request[0] if request else None
+        return len(getattr(scene, "tracks", ()))
+
+    def sample_for(self, request: tuple[Any, ...], rng: np.random.Generator) -> float:
+        mean = self.mean_for(self.size_of(request))
+        return LatencyModel(dist="lognormal", mean_s=mean, std_s=self.cv * mean).sample(rng)
+
+    def sample(self, rng: np.random.Generator) -> float:
+        """Without a request: the largest group's latency (the cautious choice)."""
+        return LatencyModel(dist="lognormal", mean_s=self.mean, std_s=self.cv * self.mean).sample(rng)
+
+    @property
+    def mean(self) -> float:
+        """The largest mean: what the default deadline must leave room for."""
+        return max(m for _, m in self.points)
+
+
+@dataclass(frozen=True)
 class ReasonerProfile:
     """A resolved profile: which backend with which options, and how the worker treats it."""
 
     name: str
     backend: str
     options: dict[str, Any] = field(default_factory=dict)
-    latency: LatencyModel | None = None
+    latency: Any = None  # a LatencyModel, or a backend's own LatencySampler (a preset's), or None
     deadline_s: float = 6.0
-    max_age_s: float = 5.0
+    max_age_s: float | None = None  # None: each question's own limit (reasoning/asking.py)
     period_s: float = 1.0
     seed: int = 0
     resolved_from: str | None = None
@@ -238,7 +282,8 @@ def resolve_profile(config: Mapping[str, Any] | None, name: str) -> ReasonerProf
     given = {k: v for k, v in profile.items() if k not in _WORKER_KEYS}
     options = spec.checked_values(given, where, also_allowed=_WORKER_KEYS)
     declared = spec.options(options, where)
-    latency = LatencyModel.from_config(profile["latency"], where) if "latency" in profile else None
+    latency = LatencyModel.from_config(profile["latency"], where) if "latency" in profile \
+        else spec.default_latency(declared)
     default_deadline = spec.default_deadline_s(declared)
     if latency is not None:
         # Leave room above the modelled mean, or every modelled answer would be "late".
@@ -253,22 +298,28 @@ def resolve_profile(config: Mapping[str, Any] | None, name: str) -> ReasonerProf
         options=options,
         latency=latency,
         deadline_s=_positive(profile, "deadline_s", default_deadline, where),
-        max_age_s=_positive(profile, "max_age_s", 5.0, where),
+        max_age_s=_positive(profile, "max_age_s", 0.0, where) if "max_age_s" in profile else None,
         period_s=_positive(profile, "period_s", spec.default_period_s(declared), where),
         seed=seed,
     )
 
 
-def build_reasoner(profile: ReasonerProfile) -> Any:
+def build_reasoner(profile: ReasonerProfile, truth: Any = None) -> Any:
     """Construct the profile's reasoner (a Reasoner); backends' SDKs are imported only here.
 
     The options are checked against the backend's declaration again, so a profile made in
-    code (not by :func:`resolve_profile`) is held to the same rules.
+    code (not by :func:`resolve_profile`) is held to the same rules. A backend that answers
+    from the simulator's ground truth gets ``truth`` (``Context.truth``), and is refused without it.
     """
     where = f"config reasoners.{profile.name}"
     spec = get_backend(profile.backend, where)
     options = spec.options(profile.options, where, also_allowed=_WORKER_KEYS)
     try:
+        if spec.needs_truth:
+            if truth is None:
+                raise ConfigError(f"{where}: backend '{spec.name}' answers from the simulator's ground truth, so it "
+                                  "runs only in the sim (bt-companion sim / bench); on a robot use a real backend")
+            return spec.build_with_truth(options, profile, truth)
         return spec.build(options, profile)
     except ConfigError as exc:  # a backend's own check (a missing key, a bad URL): say which profile
         message = str(exc)

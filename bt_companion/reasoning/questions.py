@@ -64,20 +64,71 @@ class GroupQuestion(Question[GroupTick, Group]):
 
     name = "group"
     config: GroupQuestionConfig
+    default_max_age_s = 30.0  # who is in the group changes slowly; the evidence says when it did
 
     def __init__(self, config: GroupQuestionConfig, evidence: EvidenceConfig | None = None) -> None:
         super().__init__(config)
         self.evidence = evidence or EvidenceConfig()
         self.disagreements = 0  # answers the tracks contradicted (see reasoning/evidence.py)
         self.last_disagreement = ""
+        self.contradictions = 0  # answers outlived by a membership change (see membership_changed_since)
         self._judge = False
+        self._service: ServiceLike | None = None
         self._named_t: float | None = None
         self._last_ids: frozenset[int] = frozenset()
+        self._asked_evidence: dict[float, frozenset[int]] = {}  # scene time asked about -> members the tracks said
+        self._contradicted: float | None = None  # the scene time of the answer last found contradicted
 
     def step(self, service: ServiceLike, tick: GroupTick, requery: int, now: float) -> Choice[Group]:
         # The fallback's own answers are the evidence; only another reasoner's are held against it.
         self._judge = self.config.check_evidence and service.fallback_is_distinct
+        self._service = service
         return super().step(service, tick, requery, now)
+
+    def on_asked(self, tick: GroupTick) -> None:
+        """Remember who the tracks said was in the group when the question was asked."""
+        if not self._judge:
+            return
+        self._asked_evidence[tick.scene.t] = self._evidence_members(tick)
+        while len(self._asked_evidence) > 16:  # answers come back in order; older questions are done with
+            del self._asked_evidence[min(self._asked_evidence)]
+
+    def _evidence_members(self, tick: GroupTick) -> frozenset[int]:
+        """The members the geometric reasoner sees in the tracks now (its cached answer, as the fallback's)."""
+        service = self._service
+        if service is None:
+            return frozenset()
+        answer = self.fallback_cache.get(self.fallback_key(tick), self.now,
+                                         lambda: self.ask_fallback(service.fallback, tick),
+                                         lambda cached: self.fallback_still_valid(cached, tick))
+        value = self.accept_fallback(answer, tick)
+        return frozenset() if isinstance(value, Rejected) else value.members
+
+    def membership_changed_since(self, answer_t: float, members: frozenset[int], tick: GroupTick) -> str:
+        """What the tracks say changed since the scene an answer is about, that the answer does not have.
+
+        Why: a VLM answer takes seconds to come and stays in force far longer (``max_age_s``),
+        so it is applied to the tracks it names until the evidence says the membership changed
+        after it was asked: a named member the tracks no longer count in the group (left), or a
+        track they count now but did not then and the answer lacks (joined, or a member's track
+        seen again under a new ID). What the answer decided about the scene it saw stands: the
+        evidence then and now are both the geometric reasoner's, so its view of that scene is
+        not held against the answer, only its change since. Empty when nothing contradicts it.
+        """
+        then = self._asked_evidence.get(answer_t)
+        if not then:
+            return ""
+        now = self._evidence_members(tick)
+        if not now:  # the geometric reasoner names nobody now: no evidence either way
+            return ""
+        left = (then - now) & members
+        joined = (now - then) - members
+        parts = []
+        if left:
+            parts.append(f"{sorted(left)} left")
+        if joined:
+            parts.append(f"{sorted(joined)} joined")
+        return " and ".join(parts)
 
     def changed(self, tick: GroupTick) -> bool:
         """A track appeared or vanished within ``near_m`` of a member (or of the robot, at first)."""
@@ -109,6 +160,15 @@ class GroupQuestion(Question[GroupTick, Group]):
             if not settled.members:
                 return Rejected(f"the tracks contradict it: {settled.describe()}")
             members = settled.members
+            changed = self.membership_changed_since(fresh.answer.t, members, tick)
+            if changed:
+                if self._contradicted != fresh.answer.t:  # once per answer: count, log, ask again at once
+                    self._contradicted = fresh.answer.t
+                    self.contradictions += 1
+                    self.schedule.trigger()
+                    self.decisions.record(self.now, "reject", question=self.name, partial=False,
+                                          reason=f"membership changed since the answer: {changed}")
+                return Rejected(f"membership changed since: {changed}")
         return Group(members=members, t=fresh.answer.t)
 
     def _note_disagreement(self, fresh: Delivered[Any], settled: Settled) -> None:
@@ -172,6 +232,13 @@ class CellQuestion(Question[CellTick, Cell]):
     and if the grid changed shape since, the cell at the same place relative to the group is
     used (:func:`live_slot`). With no safe cell the value is None, so that a FixedCell sibling
     (in a Selector) takes over.
+
+    Another reasoner's answer (a VLM's, seconds old when it comes) is kept longer
+    (``default_max_age_s``) and held to its place beside the group: when a member left or
+    joined since it was asked (the groups share at least half the current members), it is
+    carried over by its place in the group's frame until the answer for the new group comes;
+    when its cell is now unsafe by a wobble of the tracks, a safe neighbour is used
+    (:func:`nudge_to_safe`). The geometric reasoner's own answers are simply asked again.
     """
 
     name = "cell"
@@ -193,15 +260,28 @@ class CellQuestion(Question[CellTick, Cell]):
 
     def accept(self, fresh: Delivered[Any], tick: CellTick) -> Cell | Rejected:
         _, asked_group, asked_space, _ = fresh.request
-        if asked_group.members != tick.group.members:
+        same_group = asked_group.members == tick.group.members
+        if not same_group and (not self.distinct
+                               or 2 * len(asked_group.members & tick.group.members) < len(tick.group.members)):
             return Rejected("answer is about another group")
-        slot = live_slot(fresh.answer.cell, asked_space, tick.space)
+        # the group gained or lost a member since: the answer is carried over by its place in
+        # the group's frame (beside the group, level with it), until the answer asked for the
+        # new group comes; a group mostly of other people is another group
+        slot = live_slot(fresh.answer.cell, asked_space, tick.space, by_place=not same_group)
         if slot is None:
             return Rejected("grid changed shape")
         try:
             return check_cell(slot[0], slot[1], tick.space)
         except AnswerRejected as exc:
-            return Rejected(f"answer now {exc.reason}")
+            answered = fresh.answer.cell
+            became_unsafe = asked_space.contains(answered.row, answered.col) \
+                and asked_space.is_safe(answered.row, answered.col)
+            if exc.reason != "unsafe_cell" or not became_unsafe or not self.distinct:
+                return Rejected(f"answer now {exc.reason}")  # (the geometric one re-chooses instead)
+            nudged = nudge_to_safe(slot[0], slot[1], tick.space, tick.scene)
+            if nudged is None:
+                return Rejected(f"answer now {exc.reason}")
+            return tick.space.cell(*nudged)
 
     def fallback_key(self, tick: CellTick) -> Any:
         return (tick.group.members, (tick.space.n_rows, tick.space.n_cols))
@@ -230,9 +310,36 @@ class CellQuestion(Question[CellTick, Cell]):
         return {"cell": None if cell is None else [cell.row, cell.col]}
 
 
-def live_slot(answered: Cell, asked: InteractionSpace, live: InteractionSpace) -> tuple[int, int] | None:
-    """The answered cell in the live grid: the same (row, col), or, if the grid changed shape,
-    the live cell at the same place relative to the group.
+def nudge_to_safe(row: int, col: int, space: InteractionSpace, scene: Scene) -> tuple[int, int] | None:
+    """A safe cell next to (row, col) (one of its eight neighbours), or None if none is safe.
+
+    Why: the grid moves with the group and marks cells within the clearance of a person as
+    unsafe, so a chosen cell at the edge of that zone flickers unsafe as the members' tracked
+    positions wobble by centimetres. The answer named a place beside the group; a neighbour
+    half a cell away is that place still, while dropping the answer would hand the robot to the
+    fallback's (possibly other) cell and back every few ticks. The nearest neighbour wins
+    (edges before corners), then the one farthest from any person. A cell that is unsafe
+    with no safe neighbour is rejected as before.
+    """
+    people = np.array([tr.position for tr in scene.tracks], dtype=float).reshape(-1, 2)
+    best: tuple[float, float, tuple[int, int]] | None = None
+    for dr in (-1, 0, 1):
+        for dc in (-1, 0, 1):
+            r, c = row + dr, col + dc
+            if (dr, dc) == (0, 0) or not space.contains(r, c) or not space.is_safe(r, c):
+                continue
+            centre = space.centres[r - 1, c - 1]
+            clearance = float(np.min(np.linalg.norm(people - centre, axis=1))) if len(people) else math.inf
+            key = (float(abs(dr) + abs(dc)), -clearance, (r, c))
+            if best is None or key[:2] < best[:2]:
+                best = key
+    return None if best is None else best[2]
+
+
+def live_slot(answered: Cell, asked: InteractionSpace, live: InteractionSpace,
+              by_place: bool = False) -> tuple[int, int] | None:
+    """The answered cell in the live grid: the same (row, col), or, if the grid changed shape
+    (or ``by_place``: the group changed), the live cell at the same place relative to the group.
 
     The grid's shape follows the group's extent, so it gains or loses a row when a member's
     tracked position jitters across a cell boundary. The (row, col) of a grid of another
@@ -240,7 +347,7 @@ def live_slot(answered: Cell, asked: InteractionSpace, live: InteractionSpace) -
     group centre, along its heading) is what the model chose, so that is carried over.
     None if that place is outside the live grid.
     """
-    if (asked.n_rows, asked.n_cols) == (live.n_rows, live.n_cols):
+    if not by_place and (asked.n_rows, asked.n_cols) == (live.n_rows, live.n_cols):
         return answered.row, answered.col
     local = asked.to_local(np.array([answered.x, answered.y]))
     return live.index_of(live.to_odom(local))
@@ -256,4 +363,4 @@ def walk_yaw(scene: Scene, group: Group) -> float | None:
 
 
 __all__ = ["CellQuestion", "CellTick", "GroupQuestion", "GroupQuestionConfig", "GroupTick", "live_slot",
-           "walk_yaw"]
+           "nudge_to_safe", "walk_yaw"]

@@ -7,8 +7,14 @@
 2. The interaction-space picture (paper Sec. III-B): the N x M grid of candidate cells in
    the space's own frame (columns along x, rows along y, row 1 at the bottom, as in eq. 4),
    column numbers above and below, row numbers left and right, unsafe cells filled red and
-   crossed, the previous cell outlined green, members with IDs, other people in grey, the
-   robot, obstacle points, and an arrow for the group's walking direction.
+   crossed, the previous cell outlined green, members with IDs, other people in grey, each
+   with its trail over the last seconds (the paper's picture carries the members' and the
+   robot's trajectories: where the formation came from is what "adapting to a formation
+   change" is read from), the robot with its own trail, obstacle points, and an arrow for the
+   group's walking direction.
+
+Either picture may carry a ``label`` in its header (``EXAMPLE``): the one-shot example's picture
+is sent beside the real one, and the model must be able to tell them apart by looking.
 
 Both are drawn for a reader who has only the picture: every mark is explained in the
 prompt's "how to read the picture" and the essentials (time, scale, frame) are written on
@@ -64,6 +70,7 @@ FONT = cv2.FONT_HERSHEY_SIMPLEX
 PERSON_RADIUS_M = 0.2  # drawn a little under the ~0.45 m shoulder width, so neighbours stay apart
 ROBOT_SIZE_M = 0.6      # Scout Mini footprint ~0.61 x 0.58 m
 ARROW_S = 0.6           # a velocity arrow is as long as the distance walked in this time
+FOOTER_PX = 64          # the interaction-space picture's legend, under the grid
 
 
 def person_colours(ids: Iterable[int]) -> dict[int, tuple[int, int, int]]:
@@ -94,6 +101,41 @@ def _text(img: np.ndarray, text: str, org: tuple[int, int], scale: float, colour
         cv2.rectangle(img, (x - 2, y - h - 3), (x + w + 2, y + base), WHITE, -1)
         cv2.rectangle(img, (x - 2, y - h - 3), (x + w + 2, y + base), (90, 90, 90), 1)
     cv2.putText(img, text, (x, y), FONT, scale, colour, thick, cv2.LINE_AA)
+
+
+def _label_width(label: str) -> int:
+    """Pixels the header label takes, margins included (0 without a label)."""
+    return cv2.getTextSize(label, FONT, 0.7, 2)[0][0] + 20 if label else 0
+
+
+def _label(img: np.ndarray, label: str, baseline: int) -> None:
+    """``label`` in bold red on a white box at the header's right edge (nothing if empty)."""
+    if not label:
+        return
+    _text(img, label, (img.shape[1] - _label_width(label) + 10, baseline), 0.7, UNSAFE_LINE, 2, box=True)
+
+
+def _fit(text: str, width: float, scale: float, thick: int = 1, smallest: float = 0.35) -> float:
+    """The largest font scale up to ``scale`` at which ``text`` fits ``width`` pixels (at least ``smallest``)."""
+    w = cv2.getTextSize(text, FONT, scale, thick)[0][0]
+    return float(max(smallest, min(scale, scale * width / max(w, 1))))
+
+
+def _trail_points(history: np.ndarray, now_xy: np.ndarray, t: float, trail_s: float) -> tuple[np.ndarray, np.ndarray]:
+    """A trail's points (the rows of ``history`` within ``trail_s`` of ``t``, then ``now_xy``)
+    and the age of each point but the last, as a fraction of ``trail_s`` (0 = now, 1 = oldest)."""
+    h = np.asarray(history, dtype=float).reshape(-1, 3)
+    h = h[(h[:, 0] >= t - trail_s) & (h[:, 0] <= t + 1e-9)]
+    pts = np.vstack([h[:, 1:3], np.asarray(now_xy, dtype=float).reshape(1, 2)])
+    ages = np.clip((t - h[:, 0]) / max(trail_s, 1e-9), 0.0, 1.0)
+    return pts, ages
+
+
+def _draw_trail(img: np.ndarray, px: np.ndarray, ages: np.ndarray, colour: Colour, thick: int) -> None:
+    """A polyline through ``px`` (pixels), each segment faded toward white by its start's age."""
+    for i in range(len(px) - 1):
+        age = float(ages[i]) if i < len(ages) else 0.0
+        cv2.line(img, _ipt(px[i]), _ipt(px[i + 1]), _fade(colour, 0.75 * age), thick, cv2.LINE_AA)
 
 
 def _fade(colour: tuple[int, int, int], k: float) -> tuple[int, int, int]:
@@ -210,6 +252,7 @@ def render_group_image(
     min_half_width_m: float = 4.0,
     max_half_width_m: float = 10.0,
     focus_m: float = 8.0,
+    label: str = "",
 ) -> np.ndarray:
     """The group-identification picture of ``scene`` (BGR, ``size_px`` wide).
 
@@ -218,7 +261,8 @@ def render_group_image(
     ``max_half_width_m``): the companion group is near the robot, and a far passer-by must
     not shrink it to a dot. A person beyond the view is drawn hollow at the border with its
     distance, so every ID in the prompt appears in the picture; trails are clipped at the
-    border. ``robot_trail`` is a (K, 3) array of (t, x, y) in odom.
+    border. ``robot_trail`` is a (K, 3) array of (t, x, y) in odom. ``label`` is written at
+    the header's right (the example picture says ``EXAMPLE``).
     """
     robot = scene.robot
     c, s = math.cos(robot.yaw), math.sin(robot.yaw)
@@ -306,12 +350,17 @@ def render_group_image(
     x0, y0 = 14, header + size_px - 16
     cv2.line(img, (x0, y0), (int(x0 + ppm), y0), BLACK, 3)
     _text(img, "1 m", (x0, y0 - 8), 0.5, BLACK, 1, box=True)
-    _text(img, f"t = {scene.t:.1f} s   top view, robot R faces right   grid 1 m   {len(scene.tracks)} people",
-          (8, 23), 0.55, BLACK, 1)
+    head = f"t = {scene.t:.1f} s   top view, robot R faces right   grid 1 m   {len(scene.tracks)} people"
+    _text(img, head, (8, 23), _fit(head, size_px - 16 - _label_width(label), 0.55), BLACK, 1)
+    _label(img, label, 23)
     cv2.line(img, (0, header - 1), (size_px, header - 1), (120, 120, 120), 1)
-    footer = np.full((28, size_px, 3), 255, np.uint8)
-    _text(footer, f"circle + number = person ID; line = its path over the last {trail_s:.0f} s (faded = older); "
-          "arrow = walking direction", (6, 18), 0.42)
+    legend = [f"circle + number = person ID; line = its path over the last {trail_s:g} s (faded = older); "
+              "arrow = walking direction"]
+    if cv2.getTextSize(legend[0], FONT, 0.42, 1)[0][0] > size_px - 12:  # a narrow picture: two lines
+        legend = legend[0].split("; ", 1)
+    footer = np.full((8 + 20 * len(legend), size_px, 3), 255, np.uint8)
+    for k, line in enumerate(legend):
+        _text(footer, line, (6, 18 + 20 * k), _fit(line, size_px - 12, 0.42), BLACK, 1)
     img = np.vstack([img, footer])
     return img
 
@@ -389,8 +438,17 @@ def render_space_image(
     *,
     previous: Cell | None = None,
     max_px: int = 760,
+    robot_trail: np.ndarray | None = None,
+    trail_s: float = 4.0,
+    label: str = "",
 ) -> np.ndarray:
-    """The interaction-space picture (BGR) with labelled rows and columns."""
+    """The interaction-space picture (BGR) with labelled rows and columns.
+
+    Every person drawn carries its trail (``Track.history`` over the last ``trail_s``) and
+    the robot its own (``robot_trail``: (K, 3) rows of (t, x, y) in odom), as in the group
+    picture; trails are clipped to the grid so they never cover the row and column numbers.
+    ``label`` is written at the header's right (``EXAMPLE`` for the one-shot example).
+    """
     n, m = space.n_cols, space.n_rows
     frame = GridFrame.of(space)
     lay = SpaceLayout.of(n, m, max_px)
@@ -440,6 +498,23 @@ def render_space_image(
     radius = max(6.0, PERSON_RADIUS_M * ppm)
     members = [tr for tr in scene.tracks if tr.id in group.members]
     colours = person_colours(scene.track_ids)
+
+    # Trails, on a layer copied back only inside the grid: the robot's, then other people's
+    # (those drawn), then the members' on top.
+    layer = img.copy()
+    thick = max(2, int(round(cell_px * 0.08)))
+    if robot_trail is not None and len(robot_trail):
+        pts, ages = _trail_points(np.asarray(robot_trail, dtype=float), scene.robot.position, scene.t, trail_s)
+        _draw_trail(layer, px(frame.grid(pts)), np.zeros_like(ages), _fade(ROBOT, 0.35), thick)
+    for tr in sorted(scene.tracks, key=lambda tr: tr.id in group.members):
+        is_member = tr.id in group.members
+        if not is_member and not inside(px(frame.grid(tr.position))[0], radius):
+            continue
+        pts, ages = _trail_points(tr.history, tr.position, scene.t, trail_s)
+        _draw_trail(layer, px(frame.grid(pts)), ages, colours[tr.id] if is_member else OTHER, thick)
+    gx0, gy0, gx1, gy1 = int(lo[0]) + 1, int(lo[1]) + 1, int(hi[0]) - 1, int(hi[1]) - 1
+    img[gy0:gy1, gx0:gx1] = layer[gy0:gy1, gx0:gx1]
+
     labels = _Labels(img.shape)
     labels.busy[:, :margin] = 1  # keep labels off the row numbers
     labels.busy[:, width - margin:] = 1
@@ -471,7 +546,7 @@ def render_space_image(
         labels.place(img, text, p, radius, font)
 
     # Header: time, shape, and the group's walking direction (mean member velocity) as an arrow.
-    _text(img, f"t = {scene.t:.1f} s   {n} columns x {m} rows   cell {frame.spacing_m:.1f} m", (8, 22), 0.55)
+    _text(img, f"t = {scene.t:.1f} s   {n} columns x {m} rows   cell {frame.spacing_m:g} m", (8, 22), 0.55)
     vel = np.mean([tr.velocity for tr in members], axis=0) if members else np.zeros(2)
     if np.linalg.norm(vel) > 0.15:
         d = frame.direction(vel)
@@ -481,8 +556,10 @@ def render_space_image(
         cv2.arrowedLine(img, _ipt(a - d * 16), _ipt(a + d * 16), BLACK, 4, cv2.LINE_AA, tipLength=0.4)
     else:
         _text(img, "group stands still", (8, 48), 0.55)
+    _label(img, label, 48)
     cv2.line(img, (0, header - 1), (width, header - 1), (120, 120, 120), 1)
-    footer = np.full((44, width, 3), 255, np.uint8)
+    footer = np.full((FOOTER_PX, width, 3), 255, np.uint8)
     _text(footer, "red X = unsafe cell   green box = previous cell   R = robot", (6, 16), 0.42)
     _text(footer, "coloured = group member   grey = other person   black dots = obstacle", (6, 36), 0.42)
+    _text(footer, f"line = path over the last {trail_s:g} s (faded = older)", (6, 56), 0.42)
     return np.vstack([img, footer])

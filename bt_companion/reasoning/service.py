@@ -25,6 +25,7 @@ from bt_companion.clock import Clock
 from bt_companion.errors import ConfigError
 from bt_companion.reasoning.profiles import (
     FALLBACK_BACKEND,
+    MAX_SECONDS,
     ReasonerProfile,
     build_reasoner,
     fallback_profile,
@@ -71,11 +72,11 @@ class ReasonerService:
     """The profile's reasoner behind two QuestionChannels, plus the geometric fallback."""
 
     def __init__(self, profile: ReasonerProfile, clock: Clock, reasoner: Any = None, fallback: Any = None,
-                 reasoner_filter: ReasonerFilter | None = None) -> None:
+                 reasoner_filter: ReasonerFilter | None = None, truth: Any = None) -> None:
         self.profile = profile
         self.clock = clock
         try:
-            self.reasoner = reasoner if reasoner is not None else build_reasoner(profile)
+            self.reasoner = reasoner if reasoner is not None else build_reasoner(profile, truth)
         except TypeError as exc:  # a config value of the wrong kind reached a constructor
             raise ConfigError(f"config reasoners.{profile.name}: {exc}") from None
         # The fallback is the geometric reasoner (docs/ARCHITECTURE.md); a profile of that backend is its own.
@@ -94,11 +95,12 @@ class ReasonerService:
                 # the filter (faults, a replay) wraps or replaces the profile's answers: a fallback
                 # sharing the instance would remember answers (its last cell) that a replay of the
                 # run never sees, so it gets an instance of its own, the same in the run and the replay
-                self.fallback = build_reasoner(profile)
+                self.fallback = build_reasoner(profile, truth)
             latency = {q: reasoner_filter.latency(profile, q, profile.latency) for q in QUESTIONS}
         common: dict[str, Any] = {
             "deadline_s": profile.deadline_s,
-            "max_age_s": profile.max_age_s,
+            # no cap unless the profile sets one: each question has its own age limit (asking.Question)
+            "max_age_s": profile.max_age_s if profile.max_age_s is not None else MAX_SECONDS,
             "inline": profile.inline,
         }
         self.channels: dict[str, QuestionChannel] = {
@@ -119,7 +121,8 @@ class ReasonerService:
         """The run's shared service for profile ``name`` (made on first use)."""
         def make() -> ReasonerService:
             return cls(resolve_profile(context.config, name), context.clock,
-                       reasoner_filter=getattr(context, "reasoner_filter", None))
+                       reasoner_filter=getattr(context, "reasoner_filter", None),
+                       truth=getattr(context, "truth", None))
 
         return context.service(f"reasoner:{name}", make)
 

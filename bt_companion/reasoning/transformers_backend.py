@@ -32,12 +32,24 @@ VISION_START = "<|vision_start|>"
 VISION_END = "<|vision_end|>"
 
 
-def qwen_chat_prompt(system: str, user: str, n_image_tokens: int) -> str:
-    """Qwen2.5-VL's chat format with one image before the user's text, ready to generate."""
-    image = VISION_START + IMAGE_TOKEN * n_image_tokens + VISION_END
+def qwen_chat_prompt(system: str, user: str, n_image_tokens: int | list[int],
+                     captions: list[str] | None = None) -> str:
+    """Qwen2.5-VL's chat format with the images before the user's text, ready to generate.
+
+    ``n_image_tokens``: the pad-token count of each image (an int: one image), in the order of
+    the processor's ``pixel_values``; ``captions``: the text written before each image.
+    """
+    counts = [n_image_tokens] if isinstance(n_image_tokens, int) else list(n_image_tokens)
+    caps = captions if captions is not None else [""] * len(counts)
+    if len(caps) != len(counts):
+        raise ValueError(f"{len(caps)} captions for {len(counts)} images")
+    images = "".join(
+        (f"{cap}\n" if cap else "") + VISION_START + IMAGE_TOKEN * n + VISION_END + ("\n" if cap else "")
+        for cap, n in zip(caps, counts, strict=True)
+    )
     return (
         f"<|im_start|>system\n{system}<|im_end|>\n"
-        f"<|im_start|>user\n{image}{user}<|im_end|>\n"
+        f"<|im_start|>user\n{images}{user}<|im_end|>\n"
         "<|im_start|>assistant\n"
     )
 
@@ -137,14 +149,21 @@ class TransformersBackend:
         log.info("transformers backend: %s on %s (%s)", path, device, torch_dtype)
 
     def encode(self, request: VlmRequest) -> dict[str, Any]:
-        """Model inputs for ``request``: token ids with the image's pad tokens, and its patches."""
+        """Model inputs for ``request``: token ids with each image's pad tokens, and their patches.
+
+        The images (example first, then real) go through the processor together; its
+        ``image_grid_thw`` has one row per image, in order, and so do the pad-token runs.
+        """
         from PIL import Image
 
-        image = Image.open(io.BytesIO(request.image_png)).convert("RGB")
-        vision = self.image_processor(images=[image], return_tensors="pt")
+        shown = request.images()
+        if not shown:
+            raise TransportError("transformers backend: the request carries no picture")
+        images = [Image.open(io.BytesIO(png)).convert("RGB") for _, png in shown]
+        vision = self.image_processor(images=images, return_tensors="pt")
         grid = vision["image_grid_thw"]
-        n_tokens = int(grid[0].prod().item()) // (self._merge**2)
-        text = qwen_chat_prompt(request.system, request.user, n_tokens)
+        counts = [int(g.prod().item()) // (self._merge**2) for g in grid]
+        text = qwen_chat_prompt(request.system, request.user, counts, [cap for cap, _ in shown])
         ids = self.tokenizer(text, return_tensors="pt", add_special_tokens=False)
         return {
             "input_ids": ids["input_ids"].to(self.device),

@@ -1,8 +1,9 @@
 """The VLM reasoner: render the picture, fill the prompt, ask a backend, parse strictly.
 
 Every VLM backend (openai, gemini, transformers) only has to turn (system text, user text,
-PNG, JSON schema) into answer text; this module does everything that must be the same for
-all of them, so their success rates compare the models, not the glue: the same images,
+PNGs, JSON schema) into answer text; this module does everything that must be the same for
+all of them, so their success rates compare the models, not the glue: the same images
+(the one-shot example's picture first, then the real one, each with a caption saying which),
 the same prompts, the same schema with ``reasoning`` first (the model writes its chain of
 thought before committing to an answer), and the same strict parsing. A failed request
 or a rejected answer becomes an answer with ``error`` set, never an exception: the worker
@@ -14,18 +15,19 @@ from __future__ import annotations
 import logging
 import threading
 from collections import deque
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from typing import TYPE_CHECKING, Any, ClassVar, Protocol
 
 import numpy as np
 
 from bt_companion.clock import Clock, WallClock
 from bt_companion.model import Cell, Group, Scene
-from bt_companion.reasoning import render
+from bt_companion.reasoning import prompt_examples, render
 from bt_companion.reasoning.backends import ProfileInfo, ReasonerBackend
 from bt_companion.reasoning.base import CellAnswer, GroupAnswer
+from bt_companion.reasoning.evidence import EvidenceConfig
 from bt_companion.reasoning.parse import AnswerRejected, RejectionCounter, parse_cell, parse_group
-from bt_companion.reasoning.prompts import format_ids, load_prompt
+from bt_companion.reasoning.prompts import cell_values, group_values, load_prompt
 from bt_companion.settings import setting
 
 if TYPE_CHECKING:
@@ -41,19 +43,50 @@ class TransportError(Exception):
     """
 
 
+# What a backend writes before each picture when two are sent, so the model knows which is which.
+EXAMPLE_CAPTION = "First image: the Example's picture (marked EXAMPLE; not the real scene)."
+REAL_CAPTION = "Second image: the real picture. Answer about this one."
+
+
 @dataclass(frozen=True)
 class VlmRequest:
-    """One question for a backend: texts, the picture as PNG bytes, and the answer schema."""
+    """One question for a backend: texts, the pictures as PNG bytes, and the answer schema.
+
+    ``image_png`` is the real picture; ``example_png`` the one-shot example's (empty: none).
+    Backends send :meth:`images` in order, each after its caption.
+    """
 
     system: str
     user: str
     image_png: bytes
     schema_name: str
     schema: dict[str, Any]
+    #: What the picture shows, as objects (``scene``, ``group``, ``space``, ``previous``): for a
+    #: client that answers from the sim's ground truth instead of looking (the ``simulated``
+    #: backend); a real backend never reads it.
+    about: dict[str, Any] = field(default_factory=dict)
+    #: The one-shot example's picture (PNG), sent before the real one; empty for no example image.
+    example_png: bytes = b""
+
+    def images(self) -> list[tuple[str, bytes]]:
+        """The pictures to send, in order, each with the caption to write before it.
+
+        Example then real, captioned, when there is an example picture; the real picture alone
+        (no caption) when not; nothing for a client that does not see images.
+        """
+        if not self.image_png:
+            return []
+        if not self.example_png:
+            return [("", self.image_png)]
+        return [(EXAMPLE_CAPTION, self.example_png), (REAL_CAPTION, self.image_png)]
 
 
 class VlmBackend(Protocol):
-    """The one thing a VLM backend does: answer a request with text (or raise TransportError)."""
+    """The one thing a VLM backend does: answer a request with text (or raise TransportError).
+
+    A client may set ``sees_images = False`` (the simulated VLM): the pictures are then not
+    rendered for it, and ``image_png`` and ``example_png`` are empty.
+    """
 
     name: str
 
@@ -93,10 +126,13 @@ def cell_schema(n_rows: int, n_cols: int) -> dict[str, Any]:
 class VlmReasoner:
     """A Reasoner that asks a vision-language model through ``backend``.
 
-    It keeps the robot's recent positions from the scenes it is shown, so the group
-    picture can draw the robot's own path beside the people's (the paper's cue "who walks
-    with the robot"). ``clock`` times the requests (wall time by default; the sim's
-    latency model replaces it in the worker).
+    It keeps the robot's recent positions from the scenes it is shown, so both pictures
+    can draw the robot's own path beside the people's (the paper's cue "who walks with the
+    robot"); people's paths come from ``Track.history``, which the tracker (and the sim's
+    oracle) fill. ``clock`` times the requests (wall time by default; the sim's latency model
+    replaces it in the worker). ``evidence`` is the walking-together rule the group answer is
+    held against (``GroupQuestion``); the prompt states its thresholds, so pass the one in
+    force when it is not the default.
     """
 
     def __init__(
@@ -107,12 +143,14 @@ class VlmReasoner:
         clock: Clock | None = None,
         image_px: int = 768,
         trail_s: float = 4.0,
+        evidence: EvidenceConfig | None = None,
     ) -> None:
         self.backend = backend
         self.name = name or backend.name
         self.clock = clock or WallClock()
         self.image_px = image_px
         self.trail_s = trail_s
+        self.evidence = evidence or EvidenceConfig()
         self.rejections = RejectionCounter()
         self._robot_trail: deque[tuple[float, float, float]] = deque(maxlen=64)
         self._trail_lock = threading.Lock()  # the group and cell questions run on two threads
@@ -123,16 +161,16 @@ class VlmReasoner:
     def identify_group(self, scene: Scene, previous: Group | None) -> GroupAnswer:
         self._remember_robot(scene)
         ids = sorted(scene.track_ids)
+        sees = self._sees_images
         texts = self._group_prompt.render(
-            n_people=len(ids),
-            ids=format_ids(ids),
-            previous=format_ids(previous.members) if previous else "none (first question)",
-            t=f"{scene.t:.1f}",
+            sees, **group_values(scene, previous, trail_s=self.trail_s, evidence=self.evidence)
         )
-        image = render.render_group_image(
+        png = render.encode_png(render.render_group_image(
             scene, robot_trail=self._trail(scene.t), size_px=self.image_px, trail_s=self.trail_s
-        )
-        request = VlmRequest(texts.system, texts.user, render.encode_png(image), "companion_group", group_schema(ids))
+        )) if sees else b""
+        example = prompt_examples.group_example_png(self.image_px, self.trail_s) if sees else b""
+        request = VlmRequest(texts.system, texts.user, png, "companion_group", group_schema(ids),
+                             about={"scene": scene, "previous": previous}, example_png=example)
         t0 = self.clock.now()
         try:
             text = self.backend.complete(request)
@@ -152,17 +190,18 @@ class VlmReasoner:
         self, scene: Scene, group: Group, space: InteractionSpace, previous: Cell | None
     ) -> CellAnswer:
         self._remember_robot(scene)
+        sees = self._sees_images
         texts = self._cell_prompt.render(
-            N=space.n_cols,
-            M=space.n_rows,
-            members=format_ids(group.members),
-            previous=f"row {previous.row}, column {previous.col}" if previous else "none (first question)",
-            t=f"{scene.t:.1f}",
+            sees, **cell_values(scene, group, space, previous, trail_s=self.trail_s)
         )
-        image = render.render_space_image(scene, group, space, previous=previous)
+        png = render.encode_png(render.render_space_image(
+            scene, group, space, previous=previous, robot_trail=self._trail(scene.t), trail_s=self.trail_s
+        )) if sees else b""
+        example = prompt_examples.cell_example_png(self.trail_s) if sees else b""
         request = VlmRequest(
-            texts.system, texts.user, render.encode_png(image), "companion_cell",
-            cell_schema(space.n_rows, space.n_cols),
+            texts.system, texts.user, png, "companion_cell", cell_schema(space.n_rows, space.n_cols),
+            about={"scene": scene, "group": group, "space": space, "previous": previous},
+            example_png=example,
         )
         t0 = self.clock.now()
         try:
@@ -180,6 +219,10 @@ class VlmReasoner:
         )
 
     # -- helpers ------------------------------------------------------------------------
+    @property
+    def _sees_images(self) -> bool:
+        return bool(getattr(self.backend, "sees_images", True))
+
     def _failed(self, question: str, exc: Exception) -> str:
         if isinstance(exc, AnswerRejected):
             reason, detail = exc.reason, exc.detail

@@ -47,7 +47,11 @@ MAX_ABANDONED_RUNNING = 2
 
 
 class LatencySampler:
-    """What the channel needs from a latency model: a delay in seconds per request."""
+    """What the channel needs from a latency model: a delay in seconds per request.
+
+    A model may also define ``sample_for(request, rng)``: the delay for that request (the
+    arguments of the reasoner call), which the channel then uses instead of ``sample``.
+    """
 
     def sample(self, rng: np.random.Generator) -> float:  # pragma: no cover - protocol
         raise NotImplementedError
@@ -159,7 +163,10 @@ class QuestionChannel(Generic[A]):
         now = self._clock.now()
         job = _InFlight(request=request, submitted_t=now, deadline_t=now + self.deadline_s)
         if self._latency is not None:
-            job.release_t = now + max(0.0, float(self._latency.sample(self._rng)))
+            # a model that depends on what is asked (latency growing with the group's size) says so
+            sample_for = getattr(self._latency, "sample_for", None)
+            delay = sample_for(request, self._rng) if callable(sample_for) else self._latency.sample(self._rng)
+            job.release_t = now + max(0.0, float(delay))
         self.stats.started += 1
         if self._inline:
             job.result = self._call(request)
@@ -263,12 +270,13 @@ class QuestionChannel(Generic[A]):
         """The newest usable answer, however old."""
         return self._latest
 
-    def fresh(self, now: float | None = None) -> Delivered[A] | None:
-        """The newest usable answer if it is at most ``max_age_s`` old, else None."""
+    def fresh(self, now: float | None = None, max_age_s: float | None = None) -> Delivered[A] | None:
+        """The newest usable answer if it is at most ``max_age_s`` old (default: the channel's), else None."""
         if self._latest is None:
             return None
         now = self._clock.now() if now is None else now
-        return self._latest if self._latest.age(now) <= self.max_age_s + _EPS else None
+        limit = self.max_age_s if max_age_s is None else max_age_s
+        return self._latest if self._latest.age(now) <= limit + _EPS else None
 
     def close(self) -> None:
         """Stop accepting requests; a running thread is not waited for (it is a daemon)."""

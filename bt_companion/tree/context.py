@@ -19,7 +19,9 @@ class Context:
     several skills share (one reasoner worker per profile, say), keyed by name.
     ``reasoner_filter`` (a ``reasoning.service.ReasonerFilter``, default none) wraps every
     profile's reasoner and latency model when its service is made: the simulator injects
-    reasoner faults through it.
+    reasoner faults through it. ``truth`` (sim only, default none) is the simulator's ground
+    truth for a reasoner backend that answers from it (the ``simulated`` VLM); on a robot it
+    is none, and such a backend is refused when its profile is built.
     """
 
     io: RobotIO | None
@@ -27,6 +29,7 @@ class Context:
     config: dict[str, Any] = field(default_factory=dict)
     services: dict[str, Any] = field(default_factory=dict)
     reasoner_filter: Any = None
+    truth: Any = None
 
     def service(self, key: str, factory: Any) -> Any:
         """Return the shared object under ``key``, making it with ``factory()`` once."""
