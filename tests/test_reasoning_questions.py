@@ -8,6 +8,7 @@ from __future__ import annotations
 import dataclasses
 from typing import Any
 
+import numpy as np
 import pytest
 from reasoning_helpers import group_scene, walking_track
 
@@ -268,3 +269,59 @@ def test_walk_yaw_faces_the_group_heading_and_none_when_standing() -> None:
     assert yaw is not None and abs(yaw) < 0.05
     still = dataclasses.replace(scene, tracks=tuple(dataclasses.replace(tr, vx=0.0, vy=0.0) for tr in scene.tracks))
     assert walk_yaw(still, Group(members=frozenset({1, 2}), t=10.0)) is None
+
+
+# -- answers that outlive their latency (a VLM's, seconds old when they come) --------------------
+def test_a_vlm_group_answer_outlives_the_old_five_seconds_while_the_tracks_agree() -> None:
+    q, service, clock = _group_setup(period_s=100.0)
+    service.channels["group"].max_age_s = 3600.0  # the profile sets no cap: the question's own 30 s rule
+    q.step(service, GroupTick(group_scene(10.0)), 0, clock.now())
+    for t in (15.0, 25.0, 39.9):
+        clock.set(t)
+        choice = q.step(service, GroupTick(_at(group_scene(10.0), t)), 0, t)
+        assert (choice.source, choice.fallback) == ("vlm:scripted", False), t
+    clock.set(40.2)  # 30.2 s after the scene it is about
+    choice = q.step(service, GroupTick(_at(group_scene(10.0), 40.2)), 0, 40.2)
+    assert choice.source == "geometric (fallback: answer stale)"
+
+
+def test_a_group_answer_is_dropped_when_the_tracks_say_a_member_left_after_it_was_asked() -> None:
+    fallback, vlm = ScriptedReasoner(frozenset({1, 2, 3})), ScriptedReasoner(frozenset({1, 2, 3}))
+    q, service, clock = _group_setup(vlm, fallback, period_s=100.0)
+    service.channels["group"].max_age_s = 3600.0
+    q.step(service, GroupTick(group_scene(10.0)), 0, clock.now())  # asked with the tracks agreeing: 1, 2, 3
+    fallback.members = frozenset({1, 2})  # member 3 left, as the tracks now say
+    vlm.error = "busy"  # the question asked again gets no usable answer this time
+    clock.set(11.0)
+    choice = q.step(service, GroupTick(_at(group_scene(10.0), 11.0)), 0, 11.0)
+    # the answer about t=10 no longer holds: the fallback's group, and the question was asked again at once
+    assert q.contradictions == 1 and service.channels["group"].stats.started == 2
+    assert choice.value is not None and choice.value.members == {1, 2}
+    assert choice.source == "geometric (fallback: membership changed since: [3] left)"
+
+
+def test_what_a_group_answer_decided_about_the_scene_it_saw_stands() -> None:
+    """The tracks counted 1, 2, 3 when asked; the answer left 3 out; no change since: it stands."""
+    fallback = ScriptedReasoner(frozenset({1, 2, 3}))
+    q, service, clock = _group_setup(ScriptedReasoner(frozenset({1, 2})), fallback, period_s=100.0,
+                                     check_evidence=False)
+    service.channels["group"].max_age_s = 3600.0
+    for t in (10.0, 12.0, 20.0):
+        clock.set(t)
+        choice = q.step(service, GroupTick(_at(group_scene(10.0), t)), 0, t)
+        assert (choice.source, choice.value.members if choice.value else None) == ("vlm:scripted", {1, 2})
+
+
+def test_a_cell_answer_that_a_wobble_made_unsafe_moves_to_a_safe_neighbour() -> None:
+    from bt_companion.reasoning.questions import nudge_to_safe
+
+    tick = _cell_tick(10.0)
+    space = tick.space
+    edge = next((r, c) for r in range(1, space.n_rows + 1) for c in range(1, space.n_cols + 1)
+                if not space.is_safe(r, c) and any(space.contains(r + dr, c + dc) and space.is_safe(r + dr, c + dc)
+                                                    for dr in (-1, 0, 1) for dc in (-1, 0, 1)))
+    nudged = nudge_to_safe(*edge, space, tick.scene)
+    assert nudged is not None and space.is_safe(*nudged)
+    assert max(abs(nudged[0] - edge[0]), abs(nudged[1] - edge[1])) == 1
+    blocked = dataclasses.replace(space, unsafe=np.ones_like(space.unsafe))
+    assert nudge_to_safe(*edge, blocked, tick.scene) is None
