@@ -6,7 +6,7 @@ VENV   ?= .venv
 BIN    := $(VENV)/bin
 TORCH  ?= torch==2.13.0
 EXTRAS_RUN  := vlm
-EXTRAS_TEST := ros,vlm,local-vlm,bench,dev
+EXTRAS_TEST := ros,vlm,local-vlm,bench,cluster,dev
 SCENARIO ?= s3_member_leaves
 TREE     ?= companion
 SEED     ?= 0

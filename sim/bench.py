@@ -9,6 +9,7 @@ are percentages of episodes and CD is the comfortable distance in metres.
 from __future__ import annotations
 
 import csv
+import itertools
 import math
 import multiprocessing
 from collections.abc import Callable, Iterable, Sequence
@@ -21,13 +22,24 @@ import numpy as np
 
 from bt_companion.sim.metrics import FAILURE_LABELS
 
-#: Columns of results.csv: the episode's identity, then the contract's metrics.
+#: Columns of results.csv: the episode's identity, then the contract's metrics; ``error`` (last) is
+#: empty unless the episode crashed. A sweep adds a ``sweep_<key>`` column a key (``csv_fields``).
 CSV_FIELDS = ("method", "scenario", "seed", "perception", "success", "collision", "comfortable_distance_m",
               "min_member_distance_m", "intimate_intrusion_s", "lag_max_s", "group_id_accuracy",
               "membership_change_delay_s", "reasoner_calls", "reasoner_latency_s", "fallback_s",
               "tick_ms_p50", "tick_ms_p95", "real_time_factor", "min_person_distance_m", "stranger_intrusion_s",
               "collisions_moving", "collisions_at_rest", "gate_interventions", "failure_labels", "stale_stop_s",
-              "command_limit_violations", "faults_file", "newcomers_excluded", "gate")
+              "command_limit_violations", "faults_file", "newcomers_excluded", "gate", "vlm_steered_frac", "tree",
+              "error")
+#: The prefix of a sweep value's column: ``sweep_group_size``, ``sweep_reasoner``, ...
+SWEEP_PREFIX = "sweep_"
+
+
+def csv_fields(sweep_columns: Iterable[str] = ()) -> tuple[str, ...]:
+    """results.csv's columns with these ``sweep_*`` columns after the episode's identity (``perception``)."""
+    extra = tuple(c for c in dict.fromkeys(sweep_columns) if c not in CSV_FIELDS)
+    at = CSV_FIELDS.index("perception") + 1
+    return (*CSV_FIELDS[:at], *extra, *CSV_FIELDS[at:])
 
 
 @dataclass(frozen=True)
@@ -78,23 +90,37 @@ def markdown_table(stats: dict[tuple[str, str], CellStats], methods: Sequence[st
     return "\n".join([*lines, "", "Each cell: SR % / CR % / CD m (mean ± std over seeds)."])
 
 
-def write_csv(path: Path, results: Iterable[dict[str, Any]]) -> None:
+def write_csv(path: Path, results: Iterable[dict[str, Any]], fields: Sequence[str] = CSV_FIELDS) -> None:
     with path.open("w", newline="", encoding="utf-8") as f:
-        writer = csv.DictWriter(f, fieldnames=CSV_FIELDS, extrasaction="ignore")
+        writer = csv.DictWriter(f, fieldnames=list(fields), extrasaction="ignore")
         writer.writeheader()
         for r in results:
-            writer.writerow({k: _cell(r.get(k)) for k in CSV_FIELDS})
+            writer.writerow({k: _cell(r.get(k)) for k in fields})
 
 
 #: What makes two episodes the same episode, for resuming a bench: a results.csv row with this key is not re-run.
+#: Every non-empty ``sweep_*`` value is part of the key too (``episode_key``).
 RESUME_KEY = ("method", "scenario", "seed", "perception", "faults_file", "gate")
 #: Key columns an older results.csv may lack, and the value they stood for then.
 _KEY_DEFAULTS = {"gate": "True"}
 
 
 def episode_key(row: dict[str, Any]) -> tuple[str, ...]:
-    """An episode's identity as text, equal for a fresh result and its row read back from results.csv."""
-    return tuple(_KEY_DEFAULTS.get(k, "") if row.get(k) in (None, "") else str(row.get(k)) for k in RESUME_KEY)
+    """An episode's identity as text, equal for a fresh result and its row read back from results.csv.
+
+    The sweep values are in it as ``sweep_key=value``, only those that are set: a row of a bench
+    without sweeps (or of an older results.csv, without the columns) has none, so it is the same
+    episode as before sweeps existed, and ``group_size=5`` is never mistaken for no sweep.
+    """
+    base = tuple(_KEY_DEFAULTS.get(k, "") if row.get(k) in (None, "") else str(row.get(k)) for k in RESUME_KEY)
+    swept = tuple(sorted(f"{k}={v}" for k, v in row.items()
+                         if isinstance(k, str) and k.startswith(SWEEP_PREFIX) and v not in (None, "")))
+    return base + swept
+
+
+def crashed(row: dict[str, Any]) -> bool:
+    """Whether a result (fresh or read back) is an episode that raised instead of finishing."""
+    return row.get("error") not in (None, "")
 
 
 def read_csv(path: Path) -> list[dict[str, Any]]:
@@ -126,18 +152,29 @@ def read_csv(path: Path) -> list[dict[str, Any]]:
 
 
 class CsvAppender:
-    """results.csv written a row at a time as episodes finish, so a bench that stops can be resumed."""
+    """results.csv written a row at a time as episodes finish, so a bench that stops can be resumed.
 
-    def __init__(self, path: Path) -> None:
+    A file whose header is not ``fields`` (written before a sweep added its columns, or by an
+    older version with fewer metrics) is first rewritten under ``fields``, its rows kept: rows
+    appended under another header would land in the wrong columns.
+    """
+
+    def __init__(self, path: Path, fields: Sequence[str] = CSV_FIELDS) -> None:
+        self._fields = list(fields)
+        if path.exists() and path.stat().st_size > 0:
+            with path.open(newline="", encoding="utf-8") as f:
+                reader = csv.DictReader(f)
+                if list(reader.fieldnames or []) != self._fields:
+                    write_csv(path, [dict(r) for r in reader], self._fields)
         new = not path.exists() or path.stat().st_size == 0
         self._file = path.open("a", newline="", encoding="utf-8")
-        self._writer = csv.DictWriter(self._file, fieldnames=CSV_FIELDS, extrasaction="ignore")
+        self._writer = csv.DictWriter(self._file, fieldnames=self._fields, extrasaction="ignore")
         if new:
             self._writer.writeheader()
             self._file.flush()
 
     def add(self, result: dict[str, Any]) -> None:
-        self._writer.writerow({k: _cell(result.get(k)) for k in CSV_FIELDS})
+        self._writer.writerow({k: _cell(result.get(k)) for k in self._fields})
         self._file.flush()
 
     def close(self) -> None:
@@ -149,7 +186,29 @@ def _cell(value: Any) -> Any:
     return ";".join(map(str, value)) if isinstance(value, (list, tuple)) else value
 
 
+#: The longest ``error`` kept: the exception's type and message, enough to find the bug.
+MAX_ERROR_CHARS = 500
+
+
+def crash_result(kwargs: dict[str, Any], exc: BaseException) -> dict[str, Any]:
+    """The row of an episode that raised: a failure (no success, no collision) with the error in one line.
+
+    The identity comes from the job, so the row resumes and aggregates like any other; the
+    metrics are left empty rather than made up.
+    """
+    scenario = kwargs.get("scenario")
+    faults = kwargs.get("faults")
+    message = " ".join(f"{type(exc).__name__}: {exc}".split())
+    if len(message) > MAX_ERROR_CHARS:
+        message = message[:MAX_ERROR_CHARS - 3] + "..."
+    return {"success": False, "collision": False, "seed": kwargs.get("seed"),
+            "scenario": getattr(scenario, "name", scenario), "tree": str(kwargs.get("tree")),
+            "perception": kwargs.get("perception", "oracle"), "gate": kwargs.get("gate", True),
+            "faults_file": getattr(faults, "source", faults), "failure_labels": [], "error": message}
+
+
 def _run_job(job: tuple[int, dict[str, Any], bool]) -> tuple[int, dict[str, Any]]:
+    """One episode of a bench, in whichever process runs it (this one, a pool's, a Ray worker)."""
     from bt_companion.errors import UserError
     from bt_companion.sim.runner import run_episode
 
@@ -161,9 +220,7 @@ def _run_job(job: tuple[int, dict[str, Any], bool]) -> tuple[int, dict[str, Any]
     except UserError:
         raise
     except Exception as exc:  # an episode that crashed is a result (a failure), not the end of the sweep
-        scenario = kwargs.get("scenario")
-        return index, {"success": False, "collision": False, "seed": kwargs.get("seed"),
-                       "scenario": getattr(scenario, "name", scenario), "error": f"{type(exc).__name__}: {exc}"}
+        return index, crash_result(kwargs, exc)
 
 
 def run_parallel(jobs: Sequence[dict[str, Any]], workers: int,
@@ -178,7 +235,7 @@ def run_parallel(jobs: Sequence[dict[str, Any]], workers: int,
     thread pool. ``on_result(index, result)`` is called as each finishes; the results come
     back in job order. An error in an episode (a UserError, say) is raised here; with ``catch``
     an episode that raised anything but a UserError is a result with ``success`` false and
-    ``error`` (the exception in one line).
+    ``error`` (the exception in one line, ``crash_result``).
     """
     if not jobs:
         return []
@@ -191,6 +248,114 @@ def run_parallel(jobs: Sequence[dict[str, Any]], workers: int,
             if on_result is not None:
                 on_result(index, result)
     return [r for r in out if r is not None]
+
+
+def run_serial(jobs: Sequence[dict[str, Any]], on_result: Callable[[int, dict[str, Any]], None] | None = None,
+               catch: bool = False) -> list[dict[str, Any]]:
+    """The jobs one after another in this process (``--workers 1``): no process to start, easy to debug."""
+    out = []
+    for i, job in enumerate(jobs):
+        _, result = _run_job((i, job, catch))
+        if on_result is not None:
+            on_result(i, result)
+        out.append(result)
+    return out
+
+
+#: What ``pip`` needs for ``--ray``; the one line a bench without Ray says.
+RAY_HINT = "pip install 'bt-companion[cluster]'"
+
+
+def run_ray(jobs: Sequence[dict[str, Any]], address: str, workers: int,
+            on_result: Callable[[int, dict[str, Any]], None] | None = None,
+            catch: bool = False) -> list[dict[str, Any]]:
+    """The jobs as Ray tasks, one task an episode (``num_cpus=1``), collected as they finish.
+
+    ``address``: ``auto`` connects to a running cluster (``RAY_ADDRESS``, or the one started on
+    this machine by ``ray start``) and else starts a local one with ``workers`` CPUs; ``local``
+    always starts a local one; anything else is a cluster's address (``ray://host:10001`` or
+    ``host:6379``). When Ray is already initialised in this process (a test, a notebook) that
+    session is used and left running; a session started here is shut down before returning.
+    Each task runs in a fresh worker process (``max_calls=1``) for the reason ``run_parallel``
+    gives, so the same seeds give the same results as the local pool. The nodes must have
+    bt_companion installed (tasks name ``bt_companion.sim.bench._run_job``) and see the same
+    tree, scenario and output paths (a shared filesystem for ``record_dir``). Ray is imported
+    here only: it is an optional extra. A worker that dies (out of memory, a segfault) is a
+    crashed episode when ``catch``, as an exception is.
+    """
+    import importlib
+    import logging
+
+    from bt_companion.errors import UserError
+
+    if not jobs:
+        return []
+    try:
+        ray: Any = importlib.import_module("ray")
+    except ImportError:
+        raise UserError(f"--ray needs Ray, which is not installed: {RAY_HINT}") from None
+    started = False
+    if not ray.is_initialized():
+        local = {"num_cpus": max(1, workers), "include_dashboard": False}
+        common = {"log_to_driver": False, "logging_level": logging.WARNING}
+        try:
+            if address == "local":
+                ray.init(**local, **common)
+            elif address == "auto":
+                try:
+                    ray.init(address="auto", **common)
+                except ConnectionError:  # no cluster running: start one here (ray.init's own "auto" raises)
+                    ray.init(**local, **common)
+            else:
+                ray.init(address=address, **common)
+        except (ConnectionError, ValueError, RuntimeError, TimeoutError) as exc:
+            raise UserError(f"--ray {address}: cannot connect: {' '.join(str(exc).split())[:300]}") from None
+        started = True
+    try:
+        task = ray.remote(num_cpus=1, max_calls=1)(_run_job)
+        pending = {task.remote((i, job, catch)): i for i, job in enumerate(jobs)}
+        out: list[dict[str, Any] | None] = [None] * len(jobs)
+        while pending:
+            ready, _ = ray.wait(list(pending), num_returns=1)
+            for ref in ready:
+                i = pending.pop(ref)
+                try:
+                    _, result = ray.get(ref)
+                except ray.exceptions.RayTaskError as exc:  # the task raised: its own exception, not Ray's wrapper
+                    cause = getattr(exc, "cause", None)
+                    if isinstance(cause, UserError):
+                        raise UserError(str(cause)) from None
+                    if not catch:
+                        raise
+                    result = crash_result(jobs[i], cause if isinstance(cause, BaseException) else exc)
+                except ray.exceptions.RayError as exc:  # the worker or its node died
+                    if not catch:
+                        raise
+                    result = crash_result(jobs[i], exc)
+                out[i] = result
+                if on_result is not None:
+                    on_result(i, result)
+        return [r for r in out if r is not None]
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def run_jobs(jobs: Sequence[dict[str, Any]], workers: int,
+             on_result: Callable[[int, dict[str, Any]], None] | None = None,
+             ray_address: str | None = None) -> list[dict[str, Any]]:
+    """A bench's episodes: in Ray when ``ray_address``, else a local pool, else (``workers`` 1) here.
+
+    Crashes are always caught (``crash_result``) and a UserError always stops the bench, in
+    every mode alike; ``on_result(index, result)`` is called as each episode finishes, and the
+    results come back in job order.
+    """
+    if ray_address is not None:
+        return run_ray(jobs, ray_address, workers, on_result, catch=True)
+    if workers <= 1 or len(jobs) <= 1:
+        return run_serial(jobs, on_result, catch=True)
+    return run_parallel(jobs, workers, on_result, catch=True)
+
 
 #: Every method ``bench`` runs by default: the companion, its ablations, the paper's baselines and ours.
 DEFAULT_METHODS = ("companion", "companion_fixed_cell", "companion_no_group_detection", "companion_no_space",
@@ -374,5 +539,381 @@ def plot_success(path: Path, stats: dict[tuple[str, str], CellStats], methods: S
         y = top + height + 45 + 18 * i
         cv2.rectangle(img, (left, y - 10), (left + 12, y), _COLOURS[i % len(_COLOURS)], -1)
         cv2.putText(img, m, (left + 20, y), font, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+    if not cv2.imwrite(str(path), img):
+        raise OSError(f"could not write {path}")
+
+
+# --------------------------------------------------------------------------- sweeps
+
+#: The presets of the simulated VLM (``backend: simulated``, sim/simulated_vlm.py): the paper's
+#: models, and ``paper-group-size`` (its accuracy against group size).
+SIMULATED_PRESETS = ("gemini-2.5-flash", "gpt-4.1", "gemini-2.5-flash-lite", "gpt-4.1-mini", "qwen2.5-vl-7b",
+                     "paper-group-size")
+#: The reasoner profile a sweep changes: the one the companion trees ask (``reasoner: vlm``).
+SWEPT_PROFILE = "vlm"
+#: The format line of a sweep file.
+SWEEP_FORMAT = "bt_companion.sweep/1"
+
+
+@dataclass(frozen=True)
+class SweepKey:
+    """One sweepable key: how a value is read and how it turns an episode's job into another job.
+
+    ``parse`` takes the value as given (text from ``--sweep``, or a YAML scalar) and returns
+    it typed, or raises ValueError with what is wrong; ``apply(job, value)`` returns a new
+    job (never changes the one given) or raises ValueError (a name that fits no profile).
+    """
+
+    parse: Callable[[Any], Any]
+    apply: Callable[[dict[str, Any], Any], dict[str, Any]]
+    help: str
+
+
+def group_sizes() -> list[int]:
+    """The sizes N of the installed ``group_size_N`` scenarios."""
+    from bt_companion.sim.scenario import scenario_names
+
+    return sorted(int(n[len("group_size_"):]) for n in scenario_names()
+                  if n.startswith("group_size_") and n[len("group_size_"):].isdigit())
+
+
+def _number(value: Any, low: float, high: float, what: str) -> float:
+    """A float in low..high from text or a YAML number; ValueError saying the range otherwise."""
+    if isinstance(value, bool):
+        raise ValueError(f"must be {what} in {low:g}..{high:g}")
+    try:
+        number = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"must be {what} in {low:g}..{high:g}") from None
+    if not math.isfinite(number) or not low <= number <= high:
+        raise ValueError(f"must be {what} in {low:g}..{high:g}")
+    return number
+
+
+def _parse_group_size(value: Any) -> int:
+    sizes = group_sizes()
+    text = str(value).strip()
+    if isinstance(value, bool) or not text.isdigit() or int(text) not in sizes:
+        raise ValueError(f"no scenario group_size_{text}; sizes: {', '.join(map(str, sizes))}")
+    return int(text)
+
+
+def _parse_reasoner(value: Any) -> str:
+    text = str(value).strip() if isinstance(value, (str, int, float)) and not isinstance(value, bool) else ""
+    if not text or len(text) > 100 or any(c.isspace() or c == "," for c in text):
+        raise ValueError("must be a reasoner profile name, 'offline' or a simulated VLM preset")
+    return text
+
+
+def _parse_accuracy(value: Any) -> float:
+    return _number(value, 0.0, 1.0, "an accuracy")
+
+
+def _parse_latency(value: Any) -> float:
+    from bt_companion.reasoning.profiles import MAX_SECONDS
+
+    return _number(value, 0.0, MAX_SECONDS, "seconds")
+
+
+def _vlm_profile(job: dict[str, Any]) -> dict[str, Any] | None:
+    """A copy of the job's ``vlm`` profile as the run config defines it (None: none defined)."""
+    import copy
+
+    profile = ((job.get("config") or {}).get("reasoners") or {}).get(SWEPT_PROFILE)
+    return copy.deepcopy(dict(profile)) if isinstance(profile, dict) else None
+
+
+def _with_vlm(job: dict[str, Any], profile: dict[str, Any]) -> dict[str, Any]:
+    """The job with its run config's ``vlm`` profile replaced (the config copied, never changed)."""
+    import copy
+
+    config = copy.deepcopy(job.get("config") or {})
+    config["reasoners"] = {**(config.get("reasoners") or {}), SWEPT_PROFILE: profile}
+    return {**job, "config": config}
+
+
+def _apply_group_size(job: dict[str, Any], size: int) -> dict[str, Any]:
+    return {**job, "scenario": f"group_size_{size}"}
+
+
+def _apply_reasoner(job: dict[str, Any], name: str) -> dict[str, Any]:
+    import copy
+
+    defined = (job.get("config") or {}).get("reasoners") or {}
+    if name in defined and isinstance(defined[name], dict):
+        return _with_vlm(job, copy.deepcopy(dict(defined[name])))
+    if name == "offline":
+        return _with_vlm(job, {"backend": "geometric"})
+    if name in SIMULATED_PRESETS:
+        return _with_vlm(job, {"backend": "simulated", "preset": name})
+    shown = f"--config's profiles {', '.join(sorted(defined))}, " if defined else ""
+    raise ValueError(f"not a reasoner: {shown}offline, or a simulated VLM preset ({', '.join(SIMULATED_PRESETS)})")
+
+
+def _apply_accuracy(job: dict[str, Any], accuracy: float) -> dict[str, Any]:
+    from bt_companion.reasoning.backends import WORKER_KEYS
+
+    profile = _vlm_profile(job) or {}
+    if profile.get("backend") != "simulated":
+        # another backend's options mean nothing to the simulated VLM; how the worker treats the
+        # profile (its latency, deadline, period) is kept, so only the answers' accuracy changes
+        profile = {**{k: v for k, v in profile.items() if k in WORKER_KEYS}, "backend": "simulated"}
+    return _with_vlm(job, {**profile, "accuracy": accuracy})
+
+
+def _apply_latency(job: dict[str, Any], seconds: float) -> dict[str, Any]:
+    profile = _vlm_profile(job) or {"backend": "geometric"}  # what ``vlm`` is without a reasoners section
+    return _with_vlm(job, {**profile, "latency": seconds})
+
+
+#: The sweepable keys, in the order they are applied (a reasoner first, then its accuracy and
+#: latency): a new key is one entry here.
+SWEEP_KEYS: dict[str, SweepKey] = {
+    "group_size": SweepKey(_parse_group_size, _apply_group_size,
+                           "the scenario group_size_N (installed: 3, 5, 7, 9, 12), not with --scenarios"),
+    "reasoner": SweepKey(_parse_reasoner, _apply_reasoner,
+                         "reasoner profile vlm becomes --config's profile NAME, offline (geometric), or the "
+                         "simulated VLM preset NAME"),
+    "accuracy": SweepKey(_parse_accuracy, _apply_accuracy,
+                         "0..1: the simulated VLM's accuracy (reasoners.vlm.accuracy; backend simulated)"),
+    "latency": SweepKey(_parse_latency, _apply_latency, "seconds: reasoners.vlm.latency (fixed)"),
+}
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """Keys and their values, as given; the bench runs the cartesian product of them.
+
+    ``origins`` says where each key was given (``--sweep`` or ``FILE:LINE``), for errors found
+    when the values are applied.
+    """
+
+    values: dict[str, tuple[Any, ...]]
+    origins: dict[str, str]
+
+    @property
+    def keys(self) -> tuple[str, ...]:
+        return tuple(self.values)
+
+    def combinations(self) -> list[dict[str, Any]]:
+        """Every combination of one value a key, the first key's values outermost; ``[{}]`` with no keys."""
+        return [dict(zip(self.keys, combo, strict=True)) for combo in itertools.product(*self.values.values())]
+
+    def apply(self, job: dict[str, Any], combination: dict[str, Any]) -> dict[str, Any]:
+        """The job with a combination's values applied in SWEEP_KEYS' order; UserError naming the value."""
+        from bt_companion.errors import UserError
+
+        for key, entry in SWEEP_KEYS.items():
+            if key in combination:
+                try:
+                    job = entry.apply(job, combination[key])
+                except ValueError as exc:
+                    raise UserError(f"{self.origins.get(key, '--sweep')}: {key}={combination[key]}: {exc}") from None
+        return job
+
+
+def sweep_label(combination: dict[str, Any]) -> str:
+    """``group_size=5, reasoner=gpt-4.1``: a combination in headings and progress lines."""
+    return ", ".join(f"{k}={v}" for k, v in combination.items())
+
+
+def sweep_columns(combination: dict[str, Any]) -> dict[str, Any]:
+    """A combination as results.csv's ``sweep_<key>`` columns."""
+    return {f"{SWEEP_PREFIX}{k}": v for k, v in combination.items()}
+
+
+def _add_key(values: dict[str, tuple[Any, ...]], origins: dict[str, str], key: str, raw: Sequence[Any],
+             where: str, value_where: Sequence[str]) -> None:
+    """Check and add one key's values; UserError (one line) naming where the key (and each value) was given."""
+    from bt_companion.errors import UserError, did_you_mean
+
+    if key not in SWEEP_KEYS:
+        raise UserError(f"{where}: unknown sweep key '{key}'{did_you_mean(key, SWEEP_KEYS)}; "
+                        f"keys: {', '.join(SWEEP_KEYS)}")
+    if key in values:
+        raise UserError(f"{where}: sweep key '{key}' given twice (first at {origins[key]})")
+    if not raw:
+        raise UserError(f"{where}: {key}: no values")
+    parsed: list[Any] = []
+    for i, value in enumerate(raw):
+        try:
+            typed = SWEEP_KEYS[key].parse(value)
+        except ValueError as exc:
+            raise UserError(f"{value_where[i]}: {key}={value}: {exc}") from None
+        if typed in parsed:
+            raise UserError(f"{value_where[i]}: {key}={value}: given twice")
+        parsed.append(typed)
+    values[key] = tuple(parsed)
+    origins[key] = where
+
+
+def parse_sweeps(specs: Sequence[str]) -> Sweep:
+    """``--sweep`` arguments (``KEY=V1,V2,...`` or a sweep file each) as one Sweep; UserError on bad input."""
+    from bt_companion.errors import UserError
+
+    values: dict[str, tuple[Any, ...]] = {}
+    origins: dict[str, str] = {}
+    for spec in specs:
+        if Path(spec).is_file() or spec.endswith((".yaml", ".yml")):
+            _load_sweep_file(Path(spec), values, origins)
+            continue
+        key, sep, rest = spec.partition("=")
+        if not sep or not key.strip():
+            raise UserError(f"--sweep {spec}: give KEY=V1,V2,... (keys: {', '.join(SWEEP_KEYS)}) or a sweep file")
+        raw = [v.strip() for v in rest.split(",")]
+        if any(v == "" for v in raw):
+            raise UserError(f"--sweep {spec}: an empty value")
+        _add_key(values, origins, key.strip(), raw, "--sweep", [f"--sweep {spec}"] * len(raw))
+    return Sweep(values, origins)
+
+
+def _load_sweep_file(path: Path, values: dict[str, tuple[Any, ...]], origins: dict[str, str]) -> None:
+    """A ``bt_companion.sweep/1`` file: ``format:`` and ``sweep: {KEY: [V1, V2, ...]}``."""
+    from bt_companion.errors import UserError
+    from bt_companion.yamlsrc import line_of, load_yaml
+
+    if not path.is_file():
+        raise UserError(f"--sweep {path}: no such file")
+    data = load_yaml(path)  # a syntax error is a UserError naming the file and line
+    if not isinstance(data, dict):
+        raise UserError(f"{path}: a sweep file must be a mapping with 'format: {SWEEP_FORMAT}' and 'sweep:'")
+    for field in data:
+        if field not in ("format", "sweep"):
+            raise UserError(f"{path}:{line_of(data, field)}: {field}: unknown field; fields: format, sweep")
+    if data.get("format") != SWEEP_FORMAT:
+        shown = data.get("format") if isinstance(data.get("format"), (str, int, float)) else "missing"
+        raise UserError(f"{path}:{line_of(data, 'format', 1)}: format: {shown}: must be {SWEEP_FORMAT}")
+    sweep = data.get("sweep")
+    if not isinstance(sweep, dict) or not sweep:
+        raise UserError(f"{path}:{line_of(data, 'sweep', 1)}: sweep: must be a mapping of keys to lists of values")
+    for key, raw in sweep.items():
+        where = f"{path}:{line_of(sweep, key)}"
+        items = raw if isinstance(raw, list) else [raw]
+        if any(isinstance(v, (dict, list)) or v is None for v in items):
+            raise UserError(f"{where}: sweep: {key}: values must be a list of numbers or names")
+        _add_key(values, origins, str(key), items, where,
+                 [f"{path}:{line_of(raw, i, line_of(sweep, key))}" for i in range(len(items))])
+
+
+# --------------------------------------------------------------------------- sweep tables and figure
+
+
+def sweep_table(results: Iterable[dict[str, Any]], methods: Sequence[str], key: str,
+                values: Sequence[Any]) -> str:
+    """Method x value of one swept key: ``SR % / CR %`` over all the value's scenarios and seeds."""
+    column = f"{SWEEP_PREFIX}{key}"
+    cells: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    for r in results:
+        cells.setdefault((str(r["method"]), str(r.get(column, ""))), []).append(r)
+    lines = [f"### SR % / CR % against {key}", "", "| method | " + " | ".join(f"{key}={v}" for v in values) + " |",
+             "|---|" + "---|" * len(values)]
+    for m in methods:
+        row = []
+        for v in values:
+            rows = cells.get((m, str(v)))
+            if not rows:
+                row.append("-")
+                continue
+            sr = 100.0 * sum(_truthy(r["success"]) for r in rows) / len(rows)
+            cr = 100.0 * sum(_truthy(r["collision"]) for r in rows) / len(rows)
+            row.append(f"{sr:.0f} / {cr:.0f}")
+        lines.append(f"| {m} | " + " | ".join(row) + " |")
+    lines += ["", f"Each cell: SR % / CR % over every scenario and seed run with that {key}."]
+    return "\n".join(lines)
+
+
+def sweep_lines(results: Iterable[dict[str, Any]], methods: Sequence[str],
+                sweep: Sweep) -> list[tuple[str, list[float | None]]]:
+    """SR % against the first key's values: one (label, SR % per value, None where not run) a line.
+
+    A line is a method with one value of each other key (``companion, reasoner=gpt-4.1``).
+    """
+    first, others = sweep.keys[0], sweep.keys[1:]
+    groups: dict[tuple[str, tuple[str, ...], str], list[bool]] = {}
+    for r in results:
+        rest = tuple(str(r.get(f"{SWEEP_PREFIX}{k}", "")) for k in others)
+        groups.setdefault((str(r["method"]), rest, str(r.get(f"{SWEEP_PREFIX}{first}", ""))), []).append(
+            _truthy(r["success"]))
+    lines = []
+    for m in methods:
+        for rest_combo in itertools.product(*(sweep.values[k] for k in others)):
+            rest = tuple(map(str, rest_combo))
+            ys = [groups.get((m, rest, str(v))) for v in sweep.values[first]]
+            if not any(ys):
+                continue
+            label = ", ".join([m, *(f"{k}={v}" for k, v in zip(others, rest, strict=True))])
+            lines.append((label, [100.0 * sum(y) / len(y) if y else None for y in ys]))
+    return lines
+
+
+def plot_sweep(path: Path, results: Iterable[dict[str, Any]], methods: Sequence[str], sweep: Sweep) -> None:
+    """sweep.png: SR % against the first swept key, one line a (method, other keys' values).
+
+    With matplotlib (installed with the ``bench`` extra) when it imports, else drawn with
+    OpenCV as the other figures are, so the bench never needs it. Numeric values (group
+    sizes, accuracies, latencies) are placed by value; names (reasoners) evenly.
+    """
+    key = sweep.keys[0]
+    xs_given = list(sweep.values[key])
+    numeric = all(isinstance(v, (int, float)) for v in xs_given)
+    xs = [float(v) for v in xs_given] if numeric else [float(i) for i in range(len(xs_given))]
+    lines = sweep_lines(results, methods, sweep)
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        _plot_sweep_cv(path, key, xs, [str(v) for v in xs_given], lines)
+        return
+    fig, ax = plt.subplots(figsize=(7.5, 4.5), dpi=120)
+    for i, (label, ys) in enumerate(lines):
+        points = [(x, y) for x, y in zip(xs, ys, strict=True) if y is not None]
+        ax.plot([p[0] for p in points], [p[1] for p in points], marker="os^Dv<>"[i % 7], label=label,
+                linestyle="-" if i < 10 else "--", alpha=0.85, markersize=7 - (i % 3))  # equal lines stay visible
+    ax.set_xticks(xs, [str(v) for v in xs_given])
+    ax.set_xlabel(key)
+    ax.set_ylabel("success rate (%)")
+    ax.set_ylim(-5, 105)
+    ax.grid(True, alpha=0.3)
+    ax.set_title(f"success rate against {key}")
+    if lines:
+        ax.legend(fontsize=8, loc="best")
+    fig.tight_layout()
+    try:
+        fig.savefig(path)
+    finally:
+        plt.close(fig)
+
+
+def _plot_sweep_cv(path: Path, key: str, xs: Sequence[float], ticks: Sequence[str],
+                   lines: Sequence[tuple[str, Sequence[float | None]]]) -> None:
+    """sweep.png drawn with OpenCV: the same axes and lines as the matplotlib figure."""
+    left, top, width, height = 60, 50, 560, 300
+    img = np.full((top + height + 70 + 18 * len(lines), left + width + 40, 3), 255, np.uint8)
+    font = cv2.FONT_HERSHEY_SIMPLEX
+    cv2.putText(img, f"success rate (%) against {key}", (left, 30), font, 0.6, (0, 0, 0), 1, cv2.LINE_AA)
+    lo, hi = min(xs), max(xs)
+    span = hi - lo or 1.0
+
+    def px(x: float, y: float) -> tuple[int, int]:
+        return left + int(width * (x - lo) / span), top + height - int(height * y / 100)
+
+    for pct in range(0, 101, 25):
+        y = px(lo, pct)[1]
+        cv2.line(img, (left, y), (left + width, y), (220, 220, 220), 1)
+        cv2.putText(img, str(pct), (left - 40, y + 5), font, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
+    for x, tick in zip(xs, ticks, strict=True):
+        cv2.putText(img, tick[:14], (px(x, 0)[0] - 10, top + height + 20), font, 0.4, (0, 0, 0), 1, cv2.LINE_AA)
+    for i, (label, ys) in enumerate(lines):
+        colour = _COLOURS[i % len(_COLOURS)]
+        points = [px(x, y) for x, y in zip(xs, ys, strict=True) if y is not None]
+        for a, b in itertools.pairwise(points):
+            cv2.line(img, a, b, colour, 2, cv2.LINE_AA)
+        for p in points:
+            cv2.circle(img, p, 4, colour, -1, cv2.LINE_AA)
+        y = top + height + 45 + 18 * i
+        cv2.rectangle(img, (left, y - 10), (left + 12, y), colour, -1)
+        cv2.putText(img, label, (left + 20, y), font, 0.45, (0, 0, 0), 1, cv2.LINE_AA)
     if not cv2.imwrite(str(path), img):
         raise OSError(f"could not write {path}")
