@@ -145,3 +145,13 @@ def test_in_the_loop_a_slow_vlm_steers_most_ticks_and_garbage_steers_none() -> N
     g = run_episode("s3_member_leaves", "companion", seed=0, config=junk, duration_s=30.0)
     assert g["vlm_steered_frac"] == 0.0 and g["fallback_s"] >= 29.0  # every answer refused: the fallback drives
     assert g["success"] and not g["collision"]
+
+
+@pytest.mark.slow
+def test_a_run_with_the_simulated_vlm_replays_identically(tmp_path) -> None:
+    from bt_companion.commands.replay import replay
+
+    config = {"reasoners": {"vlm": {"backend": "simulated", "accuracy": 0.5, "latency": 2.77}}}
+    log = tmp_path / "decisions.jsonl"
+    run_episode("s3_member_leaves", "companion", seed=2, config=config, duration_s=20.0, decisions=log)
+    assert replay(log)["identical"]

@@ -77,7 +77,7 @@ def replay(log_path: Path, tree: str | None = None, recorded_profiles: tuple[str
     replayed = {name: p for name, p in profiles.items()
                 if isinstance(p, dict) and (p.get("backend") != "geometric" or name in recorded_profiles)}
     # a replayed profile runs as the geometric backend with its worker settings, its answers replaced
-    config["reasoners"] = {**profiles, **{name: _as_replayed(p) for name, p in replayed.items()}}
+    config["reasoners"] = {**profiles, **{name: _as_replayed(config, name) for name in replayed}}
     if not profiles:
         config.pop("reasoners", None)
     flt = ReplayFilter({name: outcomes_from_log(recorded, name) for name in replayed})
@@ -105,8 +105,19 @@ def replay(log_path: Path, tree: str | None = None, recorded_profiles: tuple[str
     return {"identical": True, "decisions": len(old)}
 
 
-def _as_replayed(profile: dict[str, Any]) -> dict[str, Any]:
-    keep: dict[str, Any] = {k: profile[k] for k in ("deadline_s", "max_age_s", "period_s", "seed") if k in profile}
+def _as_replayed(config: dict[str, Any], name: str) -> dict[str, Any]:
+    """The profile as the replay runs it: the geometric backend with the run's worker settings.
+
+    The settings are the *resolved* ones (a backend's own default deadline and period, the
+    deadline a latency model widened), not only those the profile wrote: a replay with the
+    geometric backend's defaults would abandon answers the run waited for.
+    """
+    from bt_companion.reasoning.profiles import resolve_profile
+
+    resolved = resolve_profile(config, name)
+    keep: dict[str, Any] = {"deadline_s": resolved.deadline_s, "period_s": resolved.period_s, "seed": resolved.seed}
+    if resolved.max_age_s is not None:
+        keep["max_age_s"] = resolved.max_age_s
     return {"backend": "geometric", **keep}
 
 

@@ -166,7 +166,7 @@ class GroupQuestion(Question[GroupTick, Group]):
                     self._contradicted = fresh.answer.t
                     self.contradictions += 1
                     self.schedule.trigger()
-                    self.decisions.record(self.now, "reject", question=self.name, partial=False,
+                    self.decisions.record(self.now, "reject", question=self.name, partial=True,
                                           reason=f"membership changed since the answer: {changed}")
                 return Rejected(f"membership changed since: {changed}")
         return Group(members=members, t=fresh.answer.t)
