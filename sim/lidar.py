@@ -8,7 +8,8 @@ an (K, 3) float32 cloud in the sensor frame (x forward, z up), K <= N (rays that
 nothing are dropped, as a real driver drops them).
 
 Speed, and why the scan is still honest. pybullet's ``rayTestBatch`` costs about a
-microsecond a ray, most of it building one Python tuple per ray. Three exact shortcuts cut
+microsecond a ray that meets nothing, most of it building one Python tuple per ray, and
+several for a ray that comes near a body (Bullet's convex cast). Four exact shortcuts cut
 the number of rays it must cast (to about 2-5 % of a scan with 12 people around), without
 changing a point:
 1. The ground is the plane z = 0, so a ray that hits nothing else ends on it at a range
@@ -21,6 +22,16 @@ changing a point:
    azimuth is within the cylinder's angular width, it reaches the cylinder's nearest
    distance, and it is still below the cylinder's top there. Rays are kept sorted by
    azimuth, so the rays within each body's width are found by binary search.
+4. Of those rays, one that provably misses every real shape is not cast either (given the
+   people's headings): each obstacle's box or cylinder, each part of each person (legs,
+   torso halves, head) and the robot's body, each widened by 3 cm, are tested exactly
+   (``_may_hit_any``). About a third of the rays inside the bounding cylinders miss (beside
+   a box, over its top, between a person's legs, around the head), and a miss costs Bullet
+   about 3 us, a hit on a box 3 us, on a person 7-10 us, on a cylinder ~15 us (its convex
+   cast). What step 4 may drop is only ever a ray Bullet would return empty: a ray ending
+   at a wall stays cast (Bullet meets the wall a hair before the computed point), and the
+   cylinders of step 3 are kept as they are, so the same rays as before are cast, bar the
+   empty ones, and the cloud is the same to the bit.
 Everything else is cast by Bullet against the real shapes. ``cull=False`` casts every ray
 to the ground or to full range; tests check both give the same cloud.
 
@@ -32,14 +43,28 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from operator import itemgetter
 
 import numpy as np
 import pybullet as pb
 
-from bt_companion.sim.world import PERSON_HEIGHT_M, PERSON_RADIUS_M, World
+from bt_companion.sim.world import (
+    PERSON_HEIGHT_M,
+    PERSON_PRIMITIVES,
+    PERSON_RADIUS_M,
+    ROBOT_CLEARANCE_M,
+    ROBOT_HEIGHT_M,
+    ROBOT_LENGTH_M,
+    ROBOT_WIDTH_M,
+    World,
+)
 
 _BATCH = 16000
 _GOLDEN = 0.6180339887498949
+# Widening of each body part for the per-part culling: as the bounding cylinder's 3 cm, far
+# above the distance at which Bullet's convex cast could report a hit off a surface.
+_PART_MARGIN_M = 0.03
+_UID, _FRACTION = itemgetter(0), itemgetter(2)  # fields of one rayTestBatch result
 
 
 @dataclass(frozen=True)
@@ -76,11 +101,20 @@ class Lidar:
         self._caz, self._saz = np.cos(self._az), np.sin(self._az)
         self._cel, self._sel = np.cos(el[order]), np.sin(el[order])
         self._el_step = (hi - lo) / n
+        parts = np.array(PERSON_PRIMITIVES, dtype=float).T  # radius, x, y, z_low, z_high rows
+        parts[0] += _PART_MARGIN_M
+        self._parts = (parts[0], parts[1], parts[2], parts[3], parts[4])
         self.last_bodies = np.zeros(0, dtype=int)  # body hit by each returned point (-1: ground)
         self.last_cast = 0  # rays Bullet cast for the last scan
 
-    def scan(self, x: float, y: float, z: float, yaw: float, scan_index: int, people_xy: np.ndarray) -> np.ndarray:
-        """One scan from a sensor at (x, y, z) with heading yaw; ``people_xy`` (P, 2) are present people."""
+    def scan(self, x: float, y: float, z: float, yaw: float, scan_index: int, people_xy: np.ndarray,
+             people_yaw: np.ndarray | None = None) -> np.ndarray:
+        """One scan from a sensor at (x, y, z) with heading yaw; ``people_xy`` (P, 2) are present people.
+
+        ``people_yaw`` (P,), the bodies' headings as placed in the world, lets the culling test
+        each body part on its own (shortcut 4 of the module docstring); without it no ray is
+        culled finer than by the bounding cylinders. Either way the cloud is the same.
+        """
         cfg = self.config
         n = cfg.points
         off = (scan_index * (1.0 - _GOLDEN) % 1.0) * 2 * math.pi
@@ -107,7 +141,8 @@ class Lidar:
         slant = np.where(hits_ground, z / np.where(down, -se, 1.0), np.inf)
         body = np.full(n, -1, dtype=int)
         if cfg.cull:
-            cast, reach, wall_body = self._candidates(x, y, z, ca, sa, se / ce, reach, people_xy, off + yaw)
+            cast, reach, wall_body = self._candidates(x, y, z, ca, sa, se / ce, reach, people_xy, off + yaw,
+                                                      people_yaw)
             # a ray that meets a wall below its top ends there (unless Bullet finds a body before it)
             on_wall = wall_body >= 0
             slant[on_wall] = reach[on_wall] / ce[on_wall]
@@ -125,8 +160,9 @@ class Lidar:
             for s in range(0, len(idx), _BATCH):
                 res = pb.rayTestBatch(frm[s:s + _BATCH], to[s:s + _BATCH], numThreads=cfg.threads,
                                       physicsClientId=self.world.client)
-                uid = np.fromiter((r[0] for r in res), dtype=int, count=len(res))
-                frac = np.fromiter((r[2] for r in res), dtype=float, count=len(res))
+                # one tuple a ray: pick the two fields by C-level itemgetters (cheaper than generators)
+                uid = np.array(list(map(_UID, res)), dtype=int).reshape(-1)
+                frac = np.array(list(map(_FRACTION, res)), dtype=float).reshape(-1)
                 sel = idx[s:s + _BATCH]
                 hit = uid >= 0
                 slant[sel[hit]] = frac[hit] * length[s:s + _BATCH][hit]
@@ -144,8 +180,8 @@ class Lidar:
         return pts
 
     def _candidates(self, x: float, y: float, z: float, ca: np.ndarray, sa: np.ndarray, tan_el: np.ndarray,
-                    reach: np.ndarray, people_xy: np.ndarray,
-                    az_shift: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+                    reach: np.ndarray, people_xy: np.ndarray, az_shift: float,
+                    people_yaw: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Rays that could hit a body; reach clipped at the walls; the wall body each ray ends on (or -1).
 
         The walls are the inner faces of the bounds rectangle, from the ground to ``wall_height_m``:
@@ -198,4 +234,114 @@ class Lidar:
                 sel = np.concatenate(parts) if len(parts) > 1 else parts[0]
             ok = (reach[sel] >= r_min) & (z + r_min * tan_el[sel] <= h)
             cast[sel[ok]] = True
+        if people_yaw is not None and len(geo.obstacle_boxes) == len(geo.obstacle_circles):
+            idx = np.nonzero(cast)[0]
+            # a ray that ends within a millimetre of a wall gets Bullet's hit on it (its convex cast
+            # stops 1 mm short of a surface), a hair from the computed one: such rays stay cast,
+            # those clipped at a wall and those that end on the ground at its foot alike
+            wall_end = ((t_wall[idx] <= reach[idx] + _PART_MARGIN_M)
+                        & (z_wall[idx] <= geo.wall_height_m + _PART_MARGIN_M))
+            keep = wall_end | self._may_hit_any(idx, x, y, z, ca, sa, tan_el, reach, people_xy, people_yaw,
+                                                az_shift)
+            cast[idx[~keep]] = False
         return cast, reach, wall_body
+
+    def _may_hit_any(self, sel: np.ndarray, x: float, y: float, z: float, ca: np.ndarray, sa: np.ndarray,
+                     tan_el: np.ndarray, reach: np.ndarray, people_xy: np.ndarray,
+                     people_yaw: np.ndarray, az_shift: float) -> np.ndarray:
+        """Which of the rays ``sel`` may hit a body other than the ground and the walls (a mask).
+
+        The bounding cylinders above decide which rays are cast; inside them many rays pass a
+        body by (beside a box's sides and over its top, between and beside a person's legs,
+        around the head), and each costs Bullet about as much as a hit, ~3 us. This test is
+        exact arithmetic on every body's real shape (each obstacle, each part of each person,
+        the robot's own body) widened by ``_PART_MARGIN_M`` on every side, so a ray it calls
+        a miss cannot hit anything (Bullet's convex cast stops within 1 mm of a surface) and
+        Bullet would return no hit for it: not casting it changes no point. Every body is
+        tested, not only the one whose cylinder selected the ray, because a cast ray returns
+        whatever it meets first.
+        """
+        geo = self.world.geometry
+        m = _PART_MARGIN_M
+        hit = np.zeros(len(sel), dtype=bool)
+        az = self._az[sel] + az_shift  # world azimuth of each ray (up to whole turns)
+
+        def window(cx: float, cy: float, rho: float) -> np.ndarray:
+            """Positions (into sel) of the rays not yet known to hit that pass within rho of (cx, cy)
+            (the angular width of that circle, a little wider): a cheap first cut."""
+            dx, dy = cx - x, cy - y
+            dist = math.hypot(dx, dy)
+            if dist <= rho:
+                return np.nonzero(~hit)[0]
+            off = np.abs((az - math.atan2(dy, dx) + math.pi) % (2 * math.pi) - math.pi)
+            return np.nonzero((off <= math.asin(rho / dist) + 1e-6) & ~hit)[0]
+
+        rx, ry, ryaw = self.world.robot_pose
+        hx, hy = 0.5 * ROBOT_LENGTH_M + m, 0.5 * ROBOT_WIDTH_M + m
+        w = window(rx, ry, math.hypot(hx, hy))
+        if len(w):
+            hit[w] = self._enters_box(sel[w], x, y, z, ca, sa, tan_el, reach, rx, ry, hx, hy, ryaw,
+                                      ROBOT_CLEARANCE_M - m, ROBOT_CLEARANCE_M + ROBOT_HEIGHT_M + m)
+        for (cx, cy, rho), h, (hx, hy, yaw) in zip(geo.obstacle_circles, geo.obstacle_tops, geo.obstacle_boxes,
+                                                   strict=True):
+            w = window(cx, cy, rho + m if math.isnan(yaw) else math.hypot(hx + m, hy + m))
+            if not len(w):
+                continue
+            if math.isnan(yaw):  # a cylinder: its footprint is its bounding circle
+                one = np.ones(1)
+                hit[w] = self._enters_cylinders(sel[w], x, y, z, ca, sa, tan_el, reach, cx * one, cy * one,
+                                                (rho + m) * one, -m * one, (h + m) * one)
+            else:
+                hit[w] = self._enters_box(sel[w], x, y, z, ca, sa, tan_el, reach, cx, cy, hx + m, hy + m, yaw,
+                                          -m, h + m)
+        r, ox, oy, z_lo, z_hi = self._parts
+        for (px, py), yaw in zip(people_xy, people_yaw, strict=True):
+            w = window(px, py, PERSON_RADIUS_M + m)
+            if not len(w):
+                continue
+            c, s = math.cos(yaw), math.sin(yaw)
+            hit[w] = self._enters_cylinders(sel[w], x, y, z, ca, sa, tan_el, reach, px + c * ox - s * oy,
+                                            py + s * ox + c * oy, r, z_lo - r, z_hi + r)
+        return hit
+
+    @staticmethod
+    def _enters_cylinders(sel: np.ndarray, x: float, y: float, z: float, ca: np.ndarray, sa: np.ndarray,
+                          tan_el: np.ndarray, reach: np.ndarray, px: np.ndarray, py: np.ndarray, radius: np.ndarray,
+                          z_lo: np.ndarray, z_hi: np.ndarray) -> np.ndarray:
+        """Rays ``sel`` whose cast segment enters any of the upright cylinders (centres px, py (C,),
+        radius (C,), from z_lo to z_hi (C,)): a mask over ``sel``."""
+        dx = (px - x)[:, None]
+        dy = (py - y)[:, None]
+        cas, sas, tn, rc = ca[sel], sa[sel], tan_el[sel], reach[sel]
+        along = dx * cas + dy * sas  # horizontal distance to the closest approach, (C, k)
+        perp = dx * sas - dy * cas
+        w2 = (radius * radius)[:, None] - perp * perp
+        w = np.sqrt(np.maximum(w2, 0.0))
+        a = np.maximum(along - w, 0.0)  # the horizontal stretch of the ray inside the cylinder
+        b = np.minimum(along + w, rc)
+        za, zb = z + a * tn, z + b * tn
+        near = ((w2 >= 0.0) & (a <= b) & (np.maximum(za, zb) >= z_lo[:, None])
+                & (np.minimum(za, zb) <= z_hi[:, None]))
+        return near.any(axis=0)
+
+    @staticmethod
+    def _enters_box(sel: np.ndarray, x: float, y: float, z: float, ca: np.ndarray, sa: np.ndarray,
+                    tan_el: np.ndarray, reach: np.ndarray, cx: float, cy: float, hx: float, hy: float, yaw: float,
+                    z_lo: float, z_hi: float) -> np.ndarray:
+        """Rays ``sel`` whose cast segment enters the upright box (centre cx, cy, half sizes hx, hy,
+        heading yaw, from z_lo to z_hi): slabs in the box's frame, a mask over ``sel``."""
+        cb, sb = math.cos(yaw), math.sin(yaw)
+        ox, oy = (x - cx) * cb + (y - cy) * sb, (cx - x) * sb + (y - cy) * cb  # the sensor in the box frame
+        cas, sas, tn, rc = ca[sel], sa[sel], tan_el[sel], reach[sel]
+        a = np.zeros(len(sel))
+        b = rc.copy()
+        for o, d, half in ((ox, cas * cb + sas * sb, hx), (oy, sas * cb - cas * sb, hy)):
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t1, t2 = (-half - o) / d, (half - o) / d
+            flat = d == 0.0  # parallel to this slab: inside it everywhere or nowhere
+            lo = np.where(flat, -np.inf if abs(o) <= half else np.inf, np.minimum(t1, t2))
+            hi = np.where(flat, np.inf if abs(o) <= half else -np.inf, np.maximum(t1, t2))
+            a = np.maximum(a, lo)
+            b = np.minimum(b, hi)
+        za, zb = z + a * tn, z + b * tn
+        return (a <= b) & (np.maximum(za, zb) >= z_lo) & (np.minimum(za, zb) <= z_hi)

@@ -14,7 +14,7 @@ obstacle points of the oracle perception mode.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import pybullet as pb
@@ -45,6 +45,13 @@ _PERSON_CAPSULES = (
     (0.13, 0.36, (0.0, -0.095, 1.16)),
 )
 _PERSON_HEAD = (0.105, (0.0, 0.0, 1.625))  # z up to 1.73
+# The same primitives as (radius, x, y, z_low, z_high) of each one's core segment in the body
+# frame (a sphere's segment is a point), for the LiDAR's per-primitive culling: a ray that
+# passes farther than the radius from every core segment cannot hit the body.
+PERSON_PRIMITIVES: tuple[tuple[float, float, float, float, float], ...] = (
+    *((r, pos[0], pos[1], pos[2] - 0.5 * ln, pos[2] + 0.5 * ln) for r, ln, pos in _PERSON_CAPSULES),
+    (_PERSON_HEAD[0], _PERSON_HEAD[1][0], _PERSON_HEAD[1][1], _PERSON_HEAD[1][2], _PERSON_HEAD[1][2]),
+)
 _PARK_Z = -50.0  # where absent people wait, below the ground, out of every ray's way
 
 
@@ -63,6 +70,10 @@ class StaticGeometry:
     obstacle_tops: np.ndarray
     bounds: tuple[float, float, float, float]
     wall_height_m: float
+    # For the LiDAR's exact per-obstacle culling: each obstacle's footprint (B, 3) as half length,
+    # half width and yaw of a box, NaN for a cylinder (its bounding circle is its footprint).
+    # Empty when unknown (geometry built by hand): the bounding circles alone are used.
+    obstacle_boxes: np.ndarray = field(default_factory=lambda: np.zeros((0, 3)))
 
     def outline_points(self, spacing_m: float = 0.1) -> np.ndarray:
         """Points every ``spacing_m`` along all walls, box edges and cylinder rims, (K, 2) in world."""
@@ -92,7 +103,7 @@ def static_geometry(scenario: Scenario) -> StaticGeometry:
     x0, x1, y0, y1 = scenario.bounds
     segs = [[x0, y0, x1, y0], [x1, y0, x1, y1], [x1, y1, x0, y1], [x0, y1, x0, y0]]
     circles = []
-    ob_circles, ob_tops = [], []
+    ob_circles, ob_tops, ob_boxes = [], [], []
     for ob in scenario.obstacles:
         if isinstance(ob, BoxObstacle):
             cs = box_corners(ob)
@@ -100,15 +111,18 @@ def static_geometry(scenario: Scenario) -> StaticGeometry:
                 a, b = cs[i], cs[(i + 1) % 4]
                 segs.append([a[0], a[1], b[0], b[1]])
             ob_circles.append([ob.center[0], ob.center[1], 0.5 * math.hypot(*ob.size)])
+            ob_boxes.append([0.5 * ob.size[0], 0.5 * ob.size[1], ob.yaw])
         else:
             circles.append([ob.center[0], ob.center[1], ob.radius])
             ob_circles.append([ob.center[0], ob.center[1], ob.radius])
+            ob_boxes.append([math.nan, math.nan, math.nan])
         ob_tops.append(ob.height_m)
     return StaticGeometry(
         segments=np.asarray(segs, dtype=float).reshape(-1, 4),
         circles=np.asarray(circles, dtype=float).reshape(-1, 3),
         obstacle_circles=np.asarray(ob_circles, dtype=float).reshape(-1, 3),
         obstacle_tops=np.asarray(ob_tops, dtype=float),
+        obstacle_boxes=np.asarray(ob_boxes, dtype=float).reshape(-1, 3),
         bounds=scenario.bounds,
         wall_height_m=scenario.wall_height_m,
     )
@@ -151,6 +165,7 @@ class World:
             pb.GEOM_BOX, halfExtents=[0.5 * ROBOT_LENGTH_M, 0.5 * ROBOT_WIDTH_M, 0.5 * ROBOT_HEIGHT_M],
             physicsClientId=c)
         self.robot_body = pb.createMultiBody(0, robot_shape, physicsClientId=c)
+        self.robot_pose = (0.0, 0.0, 0.0)  # as set_robot_pose last placed the body
 
         caps = list(_PERSON_CAPSULES)
         person_shape = pb.createCollisionShapeArray(
@@ -176,6 +191,7 @@ class World:
                                   physicsClientId=self.client)
 
     def set_robot_pose(self, x: float, y: float, yaw: float) -> None:
+        self.robot_pose = (x, y, yaw)  # where the robot's body is, for the LiDAR's culling
         pb.resetBasePositionAndOrientation(self.robot_body, [x, y, ROBOT_CLEARANCE_M + 0.5 * ROBOT_HEIGHT_M],
                                            _quat_yaw(yaw), physicsClientId=self.client)
 

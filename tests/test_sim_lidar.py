@@ -101,3 +101,24 @@ def test_point_count_and_scan_rate():
         assert s.scan_count == 6 and len(frame.points) < 8000
     finally:
         s.close()
+
+
+@pytest.mark.parametrize("sensor_z", [0.4, 0.25])  # 0.25: a mount inside the robot's body, whose rays can hit it
+def test_exact_culling_of_body_parts_changes_no_point(sim, sensor_z):
+    """Step 4 (people's parts, obstacles' real shapes, the robot) casts fewer rays, the same cloud to the bit."""
+    pp = sim.people
+    cast_cyl = cast_exact = 0
+    # beside the person, near the box and the pillar, by a wall, in the open; facing all ways
+    for k, (x, y, yaw) in enumerate([(0.0, 0.0, 0.3), (2.2, 0.4, 2.5), (5.0, -3.0, -0.7), (-3.2, -2.4, 1.9),
+                                     (-9.2, 7.1, 0.0), (2.6, -0.1, 3.1)]):
+        cyl = Lidar(sim.world, sim.lidar.config, np.random.default_rng(k))
+        exact = Lidar(sim.world, sim.lidar.config, np.random.default_rng(k))
+        sim.world.set_robot_pose(x, y, yaw)
+        args = (x, y, sensor_z, yaw, k, pp.pos[pp.present])
+        a, b = cyl.scan(*args), exact.scan(*args, pp.yaw[pp.present])
+        assert a.shape == b.shape and np.array_equal(a, b)
+        assert np.array_equal(cyl.last_bodies, exact.last_bodies)
+        cast_cyl += cyl.last_cast
+        cast_exact += exact.last_cast
+    # from inside the robot's body every ray might hit it: nothing may be dropped then
+    assert cast_exact < 0.9 * cast_cyl if sensor_z > 0.4 - 1e-9 else cast_exact <= cast_cyl
