@@ -81,7 +81,8 @@ def plot_group_size(rows: list[dict[str, str]], path: Path) -> str:
             label="paper (real VLM, Gemini 2.5 Flash Lite)")
     lines = ["| reasoner | " + " | ".join(f"{int(s)} members" for s in sizes) + " |",
              "|---" * (len(sizes) + 1) + "|"]
-    for g in reasoners:
+    for i, g in enumerate(reasoners):
+        shift = 0.12 * (i - (len(reasoners) - 1) / 2)  # side by side: equal rates would hide each other
         xs, ys, lo, hi, cells = [], [], [], [], []
         for s in sizes:
             n, k, c = table.get((g, s), (0, 0, 0))
@@ -89,16 +90,17 @@ def plot_group_size(rows: list[dict[str, str]], path: Path) -> str:
                 cells.append("-")
                 continue
             a, b = wilson(k, n)
-            xs.append(s)
+            xs.append(s + shift)
             ys.append(100 * k / n)
-            lo.append(100 * k / n - a)
-            hi.append(b - 100 * k / n)
+            lo.append(max(0.0, 100 * k / n - a))
+            hi.append(max(0.0, b - 100 * k / n))
             cells.append(f"{100 * k / n:.0f} ({k}/{n})" + (f", CR {100 * c / n:.0f}" if c else ""))
-        ax.errorbar(xs, ys, yerr=[lo, hi], marker="o", capsize=3, label=f"simulated: {g}" if g != "offline"
-                    else "offline (geometric)")
+        ax.errorbar(xs, ys, yerr=[lo, hi], marker="o", ms=4, lw=1, capsize=2, alpha=0.85,
+                    label=f"simulated: {g}" if g != "offline" else "offline (geometric)")
         lines.append(f"| {g} | " + " | ".join(cells) + " |")
+    n_eps = max(n for n, _, _ in table.values())
     ax.set(xlabel="group size (members)", ylabel="success rate (%)", ylim=(-5, 105), xticks=sizes,
-           title="SR against group size: simulated VLM presets vs the paper")
+           title=f"SR against group size ({n_eps} episodes a point; bars: 95 % Wilson)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="lower left")
     fig.tight_layout()
@@ -118,8 +120,8 @@ def plot_error_rate(rows: list[dict[str, str]], path: Path) -> str:
         for value, count, ys, yerr in ((100 * k / n, k, sr, sr_err), (100 * c / n, c, cr, cr_err)):
             lo, hi = wilson(count, n)
             ys.append(value)
-            yerr[0].append(value - lo)
-            yerr[1].append(hi - value)
+            yerr[0].append(max(0.0, value - lo))
+            yerr[1].append(max(0.0, hi - value))
         lines.append(f"| {100 * (1 - a):.0f} % | {n} | {100 * k / n:.0f} | {100 * c / n:.0f} |")
     fig, ax = plt.subplots(figsize=(7, 4.5), dpi=110)
     ax.errorbar(errs, sr, yerr=sr_err, marker="o", capsize=3, label="success rate")

@@ -16,9 +16,9 @@ model, in sim time, released by the worker like any other answer.
 Options (a contract, docs/ARCHITECTURE.md "Reasoners")::
 
     reasoners:
-      vlm: {backend: simulated, preset: gemini-2.5-flash}          # 98 %, 2.97 s (lognormal, cv 0.25)
-      vlm: {backend: simulated, accuracy: 0.9, latency: 2.77}      # any accuracy and latency model
-      vlm: {backend: simulated, preset: paper-group-size}          # 89 %, 1.07 s at 3 .. 2.77 s at 12
+      vlm:    {backend: simulated, preset: gemini-2.5-flash}       # 98 %, 2.97 s (lognormal, cv 0.25)
+      noisy:  {backend: simulated, accuracy: 0.9, latency: 2.77}   # any accuracy and latency model
+      groups: {backend: simulated, preset: paper-group-size}       # 89 %, 1.07 s at 3 .. 2.77 s at 12
 
 ``preset`` sets ``accuracy`` and ``latency`` from the paper's VLM table (30 scenes, 5-10
 people); an explicit ``accuracy`` or ``latency`` beside it wins. ``paper-group-size`` is the
