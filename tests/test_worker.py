@@ -166,32 +166,3 @@ def test_lognormal_latency_has_the_requested_mean():
     assert samples.mean() == pytest.approx(1.12, rel=0.03)
     assert samples.std() == pytest.approx(0.28, rel=0.1)
     assert samples.min() > 0
-
-
-def test_restart_drops_the_request_in_flight_and_answers_the_new_one_after_its_own_latency():
-    clock = ManualClock(0.0)
-    ch = QuestionChannel(lambda t, tag: Ans(tag, t), clock, name="cell", deadline_s=10.0, max_age_s=10.0,
-                         latency=LatencyModel(dist="fixed", mean_s=3.0), inline=True)
-    assert ch.submit(0.0, "old") and ch.in_flight_since == 0.0
-    clock.set(1.0)
-    assert ch.restart(1.0, "new") and ch.in_flight_since == 1.0
-    clock.set(3.5)  # the old request's answer would have come at 3.0: it is gone
-    assert ch.poll() is None and ch.latest is None
-    clock.set(4.0)
-    got = ch.poll()
-    assert got is not None and got.answer.value == "new" and got.submitted_t == 1.0
-    assert ch.stats.superseded == 1 and ch.stats.started == 2 and ch.stats.deadline_missed == 0
-
-
-def test_restart_leaves_a_hung_call_running_and_waits_once_too_many_are_left_behind():
-    clock = ManualClock(0.0)
-    slow = Blocking(max_s=5.0)
-    ch = QuestionChannel(slow, clock, name="g", deadline_s=100.0, max_age_s=5.0)
-    try:
-        ch.submit(0.0, "a")
-        for i in range(MAX_ABANDONED_RUNNING):
-            assert ch.restart(0.0, f"r{i}")  # each hung call is left behind
-        assert not ch.restart(0.0, "waits")  # too many left behind: it waits as the pending one
-        assert ch.has_pending
-    finally:
-        slow.release.set()

@@ -6,8 +6,7 @@ run, in the manner of Nav2's ``BtActionNode`` (send the goal, poll for the resul
 on failure), written once here so the rules are tested without py_trees:
 
 1. collect what arrived (``poll``);
-2. note reasons to ask again (``requery`` bumped, a change the question cares about; an
-   answer in force that broke asks *urgently*: a request asked before it broke is replaced);
+2. note reasons to ask again (``requery`` bumped, a change the question cares about);
 3. choose the answer in force: the reasoner's while fresh and still valid against the live
    scene -> the geometric fallback (cached for ``fallback_period_s``) -> what the question
    does when neither names one (hold the last group a while; fail so a FixedCell takes over);
@@ -103,19 +102,9 @@ class AskSchedule:
         self.period_s = period_s
         self.last_ask: float | None = None
         self.wanted = False
-        self.urgent_t: float | None = None
 
     def trigger(self) -> None:
         self.wanted = True
-
-    def urgent(self, now: float) -> None:
-        """Ask again now, even replacing a request asked before ``now`` (the answer in force broke)."""
-        self.wanted = True
-        self.urgent_t = now
-
-    def replaces(self, in_flight_since: float | None) -> bool:
-        """An urgent ask is due and the request in flight was asked before it became urgent."""
-        return self.urgent_t is not None and in_flight_since is not None and in_flight_since < self.urgent_t
 
     def due(self, now: float, default_period_s: float, busy: bool) -> bool:
         if busy:
@@ -127,7 +116,6 @@ class AskSchedule:
     def asked(self, now: float) -> None:
         self.last_ask = now
         self.wanted = False
-        self.urgent_t = None
 
 
 class TimedCache(Generic[K, V]):
@@ -192,13 +180,8 @@ class Question(ABC, Generic[In, T]):
             self.schedule.trigger()
         self._last_requery = requery
         choice = self.choose(service, tick, now)
-        replace = self.schedule.replaces(channel.in_flight_since)
-        if (replace or self.schedule.due(now, service.default_period_s, channel.busy)) and self.worth_asking(tick):
-            request = self.request(tick, choice.value if choice.value is not None else self.previous)
-            if replace:
-                channel.restart(*request)
-            else:
-                channel.submit(*request)
+        if self.schedule.due(now, service.default_period_s, channel.busy):
+            channel.submit(*self.request(tick, choice.value if choice.value is not None else self.previous))
             self.schedule.asked(now)
             self.on_asked(tick)
             self.decisions.record(now, "ask", question=self.name, profile=self.profile, scene_t=self.scene_t(tick))
@@ -272,10 +255,6 @@ class Question(ABC, Generic[In, T]):
         return getattr(scene, "t", None)
 
     # -- what a question fills in ---------------------------------------------------------
-    def worth_asking(self, tick: In) -> bool:
-        """Whether the reasoner has anything to answer about this tick (default: yes)."""
-        return True
-
     def changed(self, tick: In) -> bool:
         """A reason to ask again at once besides ``requery`` (default: none)."""
         return False

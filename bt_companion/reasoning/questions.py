@@ -130,11 +130,6 @@ class GroupQuestion(Question[GroupTick, Group]):
             parts.append(f"{sorted(joined)} joined")
         return " and ".join(parts)
 
-    def worth_asking(self, tick: GroupTick) -> bool:
-        """A VLM is not asked about a picture with nobody in it (the first scans before any track);
-        the geometric reasoner keeps its schedule."""
-        return bool(tick.scene.tracks) or not self.distinct
-
     def changed(self, tick: GroupTick) -> bool:
         """A track appeared or vanished within ``near_m`` of a member (or of the robot, at first)."""
         live = tick.live
@@ -170,7 +165,7 @@ class GroupQuestion(Question[GroupTick, Group]):
                 if self._contradicted != fresh.answer.t:  # once per answer: count, log, ask again at once
                     self._contradicted = fresh.answer.t
                     self.contradictions += 1
-                    self.schedule.urgent(self.now)
+                    self.schedule.trigger()
                     self.decisions.record(self.now, "reject", question=self.name, partial=True,
                                           reason=f"membership changed since the answer: {changed}")
                 return Rejected(f"membership changed since: {changed}")
@@ -251,7 +246,6 @@ class CellQuestion(Question[CellTick, Cell]):
     def __init__(self, config: AskConfig) -> None:
         super().__init__(config)
         self._asked_members: frozenset[int] | None = None
-        self._broken: float | None = None  # the answer (by when it was asked) last found broken
 
     def changed(self, tick: CellTick) -> bool:
         """The group changed since the last question. A grid that only changed shape is no
@@ -269,14 +263,12 @@ class CellQuestion(Question[CellTick, Cell]):
         same_group = asked_group.members == tick.group.members
         if not same_group and (not self.distinct
                                or 2 * len(asked_group.members & tick.group.members) < len(tick.group.members)):
-            self._broke(fresh)
             return Rejected("answer is about another group")
         # the group gained or lost a member since: the answer is carried over by its place in
         # the group's frame (beside the group, level with it), until the answer asked for the
         # new group comes; a group mostly of other people is another group
         slot = live_slot(fresh.answer.cell, asked_space, tick.space, by_place=not same_group)
         if slot is None:
-            self._broke(fresh)
             return Rejected("grid changed shape")
         try:
             return check_cell(slot[0], slot[1], tick.space)
@@ -288,15 +280,8 @@ class CellQuestion(Question[CellTick, Cell]):
                 return Rejected(f"answer now {exc.reason}")  # (the geometric one re-chooses instead)
             nudged = nudge_to_safe(slot[0], slot[1], tick.space, tick.scene)
             if nudged is None:
-                self._broke(fresh)
                 return Rejected(f"answer now {exc.reason}")
             return tick.space.cell(*nudged)
-
-    def _broke(self, fresh: Delivered[Any]) -> None:
-        """A VLM's answer can no longer be used where it stands: ask again now, once per answer."""
-        if self.distinct and self._broken != fresh.submitted_t:
-            self._broken = fresh.submitted_t
-            self.schedule.urgent(self.now)
 
     def fallback_key(self, tick: CellTick) -> Any:
         return (tick.group.members, (tick.space.n_rows, tick.space.n_cols))

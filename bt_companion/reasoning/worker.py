@@ -150,38 +150,6 @@ class QuestionChannel(Generic[A]):
         self._pending = request
         return False
 
-    def restart(self, *request: Any) -> bool:
-        """Ask ``request`` now, dropping the request in flight (its answer will not be used).
-
-        Why: a VLM answer takes seconds, and one asked before the scene changed (the group's
-        cell became unsafe in a passage, a member left) answers a question that no longer
-        stands; waiting for it before asking again doubles the time without a usable answer.
-        A running call is left to finish as at a missed deadline (and as there, while
-        :data:`MAX_ABANDONED_RUNNING` are already left behind the request waits as the pending
-        one instead). True if it started now.
-        """
-        if self._closed:
-            raise RuntimeError(f"{self.name}: channel is closed")
-        job = self._in_flight
-        if job is None:
-            return self.submit(*request)
-        if job.future is not None and not job.future.done():
-            self._abandoned_running = [f for f in self._abandoned_running if not f.done()]
-            if len(self._abandoned_running) >= MAX_ABANDONED_RUNNING:
-                return self.submit(*request)
-            self._abandoned_running.append(job.future)
-        self.stats.submitted += 1
-        self.stats.superseded += 1
-        self._in_flight = None
-        self._pending = None
-        self._start(request)
-        return True
-
-    @property
-    def in_flight_since(self) -> float | None:
-        """When the request in flight was asked, or None."""
-        return None if self._in_flight is None else self._in_flight.submitted_t
-
     @property
     def busy(self) -> bool:
         """A request is in flight (possibly abandoned but still running)."""
