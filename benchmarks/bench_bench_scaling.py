@@ -1,6 +1,6 @@
-"""How the bench scales with workers: the same short episodes with 1 worker and with 2.
+"""How the bench scales with workers: the same episodes with 1 worker and with 2.
 
-Run: ``.venv/bin/python benchmarks/bench_bench_scaling.py [--episodes 8] [--sim-s 10] [--workers 2]``.
+Run: ``.venv/bin/python benchmarks/bench_bench_scaling.py [--episodes 8] [--sim-s 40] [--workers 2]``.
 Prints the episodes per hour of ``bench --workers 1`` (one after another in this process) and
 of ``--workers N`` (the local process pool: a fresh process an episode, forked from a
 forkserver that has imported the runner), and their ratio, measured in one run, so the two
@@ -9,7 +9,10 @@ s1_baseline, ``--sim-s`` seconds each, oracle perception (no LiDAR), and the sam
 modes; their metrics are checked to be the same too. The ideal ratio is N; less is the
 pool's overhead (a process started and the episode shipped an episode) and other load on
 the CPUs. Timing numbers belong here, never in tests; the machine is shared, so run it when
-it is quiet and say how loaded it was.
+it is quiet and say how loaded it was. The default episode is a whole one (40 s, as the
+paper's scenarios): with 10 s episodes the pool's start-up per episode (about 0.5 s) is a
+large share, and the ratio (1.15x measured 2026-12-18) says more about that than about a
+bench; with whole episodes it was 1.85x (920 and 1700 episodes/h, load 1.6 before the run).
 """
 
 from __future__ import annotations
@@ -30,7 +33,7 @@ TIMING = {"tick_ms_p50", "tick_ms_p95", "real_time_factor", "reasoner_latency_s"
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--episodes", type=int, default=8, help="episodes in each mode (default 8)")
-    parser.add_argument("--sim-s", type=float, default=10.0, help="simulated seconds an episode (default 10)")
+    parser.add_argument("--sim-s", type=float, default=40.0, help="simulated seconds an episode (default 40)")
     parser.add_argument("--workers", type=int, default=2, help="workers of the parallel run (default 2)")
     parser.add_argument("--tree", default="companion", help="tree (default companion)")
     parser.add_argument("--scenario", default="s1_baseline", help="scenario (default s1_baseline)")
