@@ -38,7 +38,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from bt_companion.sim.faults import load_faults
-    from bt_companion.sim.lidar import LidarConfig
+    from bt_companion.sim.lidar import LidarConfig, lone_episode_threads
     from bt_companion.sim.runner import run_episode
 
     if not 1 <= args.lidar_points <= 2_000_000:
@@ -46,8 +46,9 @@ def run(args: argparse.Namespace) -> int:
     if not 0.5 <= args.rate_hz <= 100:
         raise UserError(f"--rate-hz must be in 0.5..100, got {args.rate_hz}")
     faults = load_faults(args.faults) if args.faults else None  # checked before anything runs
+    lidar = LidarConfig(points=args.lidar_points, threads=lone_episode_threads())  # the episode has the machine
     result = run_episode(args.scenario, args.tree, args.seed, args.perception, rate_hz=args.rate_hz,
-                         lidar=LidarConfig(points=args.lidar_points), config=load_run_config(args.config),
+                         lidar=lidar, config=load_run_config(args.config),
                          record_dir=args.record, faults=faults, decisions=args.decisions)
     if args.json:
         print(json.dumps(result))
