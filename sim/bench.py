@@ -21,6 +21,7 @@ import cv2
 import numpy as np
 
 from bt_companion.sim.metrics import FAILURE_LABELS
+from bt_companion.sim.simulated_vlm import PRESETS
 
 #: Columns of results.csv: the episode's identity, then the contract's metrics; ``error`` (last) is
 #: empty unless the episode crashed. A sweep adds a ``sweep_<key>`` column a key (``csv_fields``).
@@ -545,10 +546,8 @@ def plot_success(path: Path, stats: dict[tuple[str, str], CellStats], methods: S
 
 # --------------------------------------------------------------------------- sweeps
 
-#: The presets of the simulated VLM (``backend: simulated``, sim/simulated_vlm.py): the paper's
-#: models, and ``paper-group-size`` (its accuracy against group size).
-SIMULATED_PRESETS = ("gemini-2.5-flash", "gpt-4.1", "gemini-2.5-flash-lite", "gpt-4.1-mini", "qwen2.5-vl-7b",
-                     "paper-group-size")
+#: The presets of the simulated VLM (``backend: simulated``): the paper's models and ``paper-group-size``.
+SIMULATED_PRESETS = PRESETS
 #: The reasoner profile a sweep changes: the one the companion trees ask (``reasoner: vlm``).
 SWEPT_PROFILE = "vlm"
 #: The format line of a sweep file.

@@ -42,7 +42,6 @@ returns nothing for numpy input.
 from __future__ import annotations
 
 import math
-import os
 from dataclasses import dataclass
 from operator import itemgetter
 
@@ -82,18 +81,9 @@ class LidarConfig:
     #: Bullet's ray-casting threads. One by default: a bench runs an episode a CPU, and a second
     #: thread there only contends. A lone episode on 2 idle cores gains with 2 (s3, LiDAR: real-time
     #: factor 4.4 -> 5.1, results identical: each ray is cast alike), so ``bt-companion sim`` asks
-    #: for as many as the process has CPUs, at most 2 (:func:`lone_episode_threads`).
+    #: for as many as the process has CPUs, at most 2.
     threads: int = 1
     cull: bool = True
-
-
-def lone_episode_threads(most: int = 2) -> int:
-    """Ray-casting threads for an episode that has the machine to itself: the CPUs it may use, at most ``most``."""
-    try:
-        cpus = len(os.sched_getaffinity(0))
-    except (AttributeError, OSError):  # not Linux
-        cpus = os.cpu_count() or 1
-    return max(1, min(most, cpus))
 
 
 class Lidar:

@@ -175,9 +175,6 @@ class SimulatedReasonerBackend(ReasonerBackend):
     def default_latency(self, options: SimulatedOptions) -> Any:
         return preset_latency(options.preset)
 
-    def default_deadline_s(self, options: SimulatedOptions) -> float:
-        return 6.0
-
     def build(self, options: Any, profile: ProfileInfo) -> Any:
         raise ConfigError(f"config reasoners.{profile.name}: backend 'simulated' answers from the simulator's "
                           "ground truth, so it runs only in the sim")

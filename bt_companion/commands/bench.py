@@ -38,14 +38,13 @@ import argparse
 import importlib
 import importlib.util
 import json
-import os
 import re
 import sys
 import time
 from pathlib import Path
 from typing import Any, TextIO
 
-from bt_companion.commands import output_dir
+from bt_companion.commands import available_cpus, output_dir
 from bt_companion.config import load_run_config
 from bt_companion.errors import UserError
 from bt_companion.sim.bench import DEFAULT_METHODS, PAPER_SCENARIOS, SWEEP_KEYS
@@ -92,14 +91,6 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                              "(without a sweep) or sweep.png (with one)")
     parser.add_argument("--json", action="store_true", help="also print the aggregated table as JSON")
     parser.set_defaults(func=run)
-
-
-def available_cpus() -> int:
-    """The CPUs this process may run on (its affinity, which a container or ``taskset`` narrows)."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not on Linux
-        return max(1, os.cpu_count() or 1)
 
 
 def _duration(seconds: float) -> str:

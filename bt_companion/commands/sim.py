@@ -37,8 +37,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from bt_companion.commands import available_cpus
     from bt_companion.sim.faults import load_faults
-    from bt_companion.sim.lidar import LidarConfig, lone_episode_threads
+    from bt_companion.sim.lidar import LidarConfig
     from bt_companion.sim.runner import run_episode
 
     if not 1 <= args.lidar_points <= 2_000_000:
@@ -46,7 +47,8 @@ def run(args: argparse.Namespace) -> int:
     if not 0.5 <= args.rate_hz <= 100:
         raise UserError(f"--rate-hz must be in 0.5..100, got {args.rate_hz}")
     faults = load_faults(args.faults) if args.faults else None  # checked before anything runs
-    lidar = LidarConfig(points=args.lidar_points, threads=lone_episode_threads())  # the episode has the machine
+    # the episode has the machine: Bullet casts on up to 2 threads (sim/lidar.py LidarConfig.threads)
+    lidar = LidarConfig(points=args.lidar_points, threads=min(2, available_cpus()))
     result = run_episode(args.scenario, args.tree, args.seed, args.perception, rate_hz=args.rate_hz,
                          lidar=lidar, config=load_run_config(args.config),
                          record_dir=args.record, faults=faults, decisions=args.decisions)

@@ -274,8 +274,7 @@ class CellQuestion(Question[CellTick, Cell]):
             return check_cell(slot[0], slot[1], tick.space)
         except AnswerRejected as exc:
             answered = fresh.answer.cell
-            became_unsafe = asked_space.contains(answered.row, answered.col) \
-                and asked_space.is_safe(answered.row, answered.col)
+            became_unsafe = asked_space.is_safe(answered.row, answered.col)  # it was safe when answered
             if exc.reason != "unsafe_cell" or not became_unsafe or not self.distinct:
                 return Rejected(f"answer now {exc.reason}")  # (the geometric one re-chooses instead)
             nudged = nudge_to_safe(slot[0], slot[1], tick.space, tick.scene)
