@@ -42,12 +42,14 @@ returns nothing for numpy input.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from operator import itemgetter
 
 import numpy as np
 import pybullet as pb
 
+from bt_companion.sim import ray_primitives
 from bt_companion.sim.world import (
     PERSON_HEIGHT_M,
     PERSON_PRIMITIVES,
@@ -84,6 +86,11 @@ class LidarConfig:
     #: for as many as the process has CPUs, at most 2.
     threads: int = 1
     cull: bool = True
+    #: ``analytic``: exact closed-form hits on the sim's primitive shapes (sim/ray_primitives.py),
+    #: ~10x cheaper than Bullet's convex casts; ``bullet``: pybullet's ``rayTestBatch``, the
+    #: reference (``threads`` and ``cull`` apply to it only). They agree to Bullet's convex-cast
+    #: tolerance (~1 mm) on the same returns; tests check it.
+    caster: str = "analytic"
 
 
 class Lidar:
@@ -92,6 +99,8 @@ class Lidar:
     def __init__(self, world: World, config: LidarConfig, rng: np.random.Generator) -> None:
         if not 1 <= config.points <= 2_000_000:
             raise ValueError(f"lidar points must be in 1..2e6, got {config.points}")
+        if config.caster not in ("analytic", "bullet"):
+            raise ValueError(f"lidar caster must be 'analytic' or 'bullet', got {config.caster!r}")
         self.world = world
         self.config = config
         self.rng = rng
@@ -106,18 +115,24 @@ class Lidar:
         self._cel, self._sel = np.cos(el[order]), np.sin(el[order])
         self._el_step = (hi - lo) / n
         parts = np.array(PERSON_PRIMITIVES, dtype=float).T  # radius, x, y, z_low, z_high rows
+        self._shape = (parts[0].copy(), parts[1], parts[2], parts[3], parts[4])  # the exact primitives
         parts[0] += _PART_MARGIN_M
         self._parts = (parts[0], parts[1], parts[2], parts[3], parts[4])
         self.last_bodies = np.zeros(0, dtype=int)  # body hit by each returned point (-1: ground)
         self.last_cast = 0  # rays Bullet cast for the last scan
+        self.last_rays = np.zeros(0, dtype=int)  # the ray (index into the pattern) of each returned point
+        self.last_noise = np.zeros(0)  # the range noise added to each returned point
 
     def scan(self, x: float, y: float, z: float, yaw: float, scan_index: int, people_xy: np.ndarray,
-             people_yaw: np.ndarray | None = None) -> np.ndarray:
+             people_yaw: np.ndarray | None = None, people_bodies: Sequence[int] | None = None) -> np.ndarray:
         """One scan from a sensor at (x, y, z) with heading yaw; ``people_xy`` (P, 2) are present people.
 
-        ``people_yaw`` (P,), the bodies' headings as placed in the world, lets the culling test
-        each body part on its own (shortcut 4 of the module docstring); without it no ray is
-        culled finer than by the bounding cylinders. Either way the cloud is the same.
+        ``people_yaw`` (P,) are the bodies' headings as placed in the world (0 when not given).
+        The analytic caster shapes each person from them; Bullet's reads its own bodies, and
+        its culling uses them to test each body part on its own (shortcut 4 of the module
+        docstring; without them no ray is culled finer than by the bounding cylinders, the
+        same cloud either way). ``people_bodies`` (P,), their Bullet body IDs, only label
+        ``last_bodies`` for the analytic caster (-2 when not given).
         """
         cfg = self.config
         n = cfg.points
@@ -144,15 +159,137 @@ class Lidar:
 
         slant = np.where(hits_ground, z / np.where(down, -se, 1.0), np.inf)
         body = np.full(n, -1, dtype=int)
+        if cfg.caster == "analytic":
+            _, reach, wall_body, per_body = self._candidates(x, y, z, ca, sa, se / ce, reach, people_xy, off + yaw)
+            on_wall = wall_body >= 0
+            slant[on_wall] = reach[on_wall] / ce[on_wall]
+            body[on_wall] = wall_body[on_wall]
+            if people_yaw is None:
+                people_yaw = np.zeros(len(people_xy))
+            self._first_hits(x, y, z, ca, sa, se / ce, ce, reach, slant, body, per_body, people_xy, people_yaw,
+                             people_bodies)
+            self.last_cast = 0
+        else:
+            self._cast_bullet(x, y, z, ca, sa, ce, se, reach, slant, body, people_xy, off + yaw, people_yaw)
+        ret = np.nonzero(np.isfinite(slant))[0]
+        r = slant[ret] + self.rng.normal(0.0, cfg.range_noise_m, size=len(ret))
+        ok = (r >= cfg.range_min_m) & (r <= cfg.range_max_m)
+        ret, r = ret[ok], r[ok]
+        self.last_bodies = body[ret]
+        self.last_rays = ret
+        self.last_noise = r - slant[ret]
+        pts = np.empty((len(r), 3), dtype=np.float32)
+        rc = r * ce[ret]
+        pts[:, 0] = rc * ca_s[ret]
+        pts[:, 1] = rc * sa_s[ret]
+        pts[:, 2] = r * se[ret]
+        return pts
+
+    def _first_hits(self, x: float, y: float, z: float, ca: np.ndarray, sa: np.ndarray, tn: np.ndarray,
+                    ce: np.ndarray, reach: np.ndarray, slant: np.ndarray, body: np.ndarray,
+                    per_body: list[np.ndarray], people_xy: np.ndarray, people_yaw: np.ndarray,
+                    people_bodies: Sequence[int] | None) -> None:
+        """The analytic caster: each ray's first hit on the robot, the obstacles and the people.
+
+        Fills ``slant`` and ``body`` in place where a body comes before the ray's ground or wall
+        end (``reach``, horizontal). Only the rays a body's bounding cylinder selected are tested
+        against it (``per_body``, from ``_candidates``); a ray selected by several bodies keeps
+        the nearest hit, as a cast ray returns what it meets first.
+        """
+        world, geo = self.world, self.world.geometry
+        best = reach.copy()
+        best_body = np.full(len(reach), -1, dtype=int)
+
+        def keep(rays: np.ndarray, h: np.ndarray, uid: int) -> None:
+            nearer = h < best[rays]
+            if nearer.any():
+                rays = rays[nearer]
+                best[rays] = h[nearer]
+                best_body[rays] = uid
+
+        # the robot's own body: only rays that drop to its top within its reach can meet it
+        rx, ry, ryaw = world.robot_pose
+        top = ROBOT_CLEARANCE_M + ROBOT_HEIGHT_M
+        far = math.hypot(x - rx, y - ry) + 0.5 * math.hypot(ROBOT_LENGTH_M, ROBOT_WIDTH_M)
+        rays = np.nonzero(z + far * tn <= top)[0] if z > top else np.arange(len(reach))
+        if len(rays):
+            keep(rays, ray_primitives.upright_box(x, y, z, ca[rays], sa[rays], tn[rays], rx, ry,
+                                                  0.5 * ROBOT_LENGTH_M, 0.5 * ROBOT_WIDTH_M, ryaw,
+                                                  ROBOT_CLEARANCE_M, top), world.robot_body)
+        n_ob = len(geo.obstacle_circles)
+        has_boxes = len(geo.obstacle_boxes) == n_ob
+        for i in range(n_ob):
+            rays = per_body[i]
+            if not len(rays):
+                continue
+            cx, cy, rho = geo.obstacle_circles[i]
+            h_top = float(geo.obstacle_tops[i])
+            hx, hy, oyaw = geo.obstacle_boxes[i] if has_boxes else (math.nan, math.nan, math.nan)
+            if math.isnan(oyaw):  # a cylinder: its footprint is its bounding circle
+                one = np.ones(1)
+                h = ray_primitives.upright_cylinders(x, y, z, ca[rays], sa[rays], tn[rays], cx * one, cy * one,
+                                                     rho * one, 0.0 * one, h_top * one)[0]
+            else:
+                h = ray_primitives.upright_box(x, y, z, ca[rays], sa[rays], tn[rays], cx, cy, hx, hy, oyaw,
+                                               0.0, h_top)
+            keep(rays, h, world.obstacle_bodies[i])
+        people = per_body[n_ob:]
+        if people and any(len(rays) for rays in people):
+            rays = np.concatenate(people)
+            who = np.repeat(np.arange(len(people)), [len(r) for r in people])
+            h = self._people_entry(x, y, z, ca[rays], sa[rays], tn[rays], people_xy, people_yaw, who)
+            np.minimum.at(best, rays, h)  # a ray in two people's windows meets the nearer first
+            won = np.isfinite(h) & (h == best[rays])
+            uid = np.full(len(people), -2) if people_bodies is None else np.asarray(people_bodies, dtype=int)
+            best_body[rays[won]] = uid[who[won]]
+        hit = best_body != -1
+        slant[hit] = best[hit] / ce[hit]
+        body[hit] = best_body[hit]
+
+    def _people_entry(self, x: float, y: float, z: float, ca: np.ndarray, sa: np.ndarray, tn: np.ndarray,
+                      people_xy: np.ndarray, people_yaw: np.ndarray, who: np.ndarray) -> np.ndarray:
+        """Where each ray enters the person ``who`` names (inf: misses them): (ray, person) pairs, (M,).
+
+        A body part is tested only on the rays that pass its height while crossing the
+        person's bounding cylinder: a ray at knee height there cannot meet the head. Most
+        rays pass one or two parts' heights, so each pair costs about two primitives, not five.
+        """
+        r, ox, oy, z_lo, z_hi = self._shape
+        c, s = np.cos(people_yaw)[:, None], np.sin(people_yaw)[:, None]
+        part_x = people_xy[:, :1] + c * ox - s * oy - x  # (P, parts), from the sensor
+        part_y = people_xy[:, 1:2] + s * ox + c * oy - y
+        along = (people_xy[who, 0] - x) * ca + (people_xy[who, 1] - y) * sa  # to the closest approach
+        z_near = z + tn * (along - PERSON_RADIUS_M)  # the ray's heights where it may be inside the body
+        z_far = z + tn * (along + PERSON_RADIUS_M)
+        z_min, z_max = np.minimum(z_near, z_far), np.maximum(z_near, z_far)
+        h = np.full(len(who), np.inf)
+        for p in range(len(r)):
+            sel = np.nonzero((z_max >= z_lo[p] - r[p]) & (z_min <= z_hi[p] + r[p]))[0]
+            if not len(sel):
+                continue
+            dx, dy = part_x[who[sel], p], part_y[who[sel], p]
+            cas, sas, tns = ca[sel], sa[sel], tn[sel]
+            hp = ray_primitives.sphere_entry(dx, dy, z_lo[p] - z, cas, sas, tns, r[p])
+            if z_hi[p] > z_lo[p]:  # a capsule: its cylinder and its top ball too
+                hp = np.minimum(hp, ray_primitives.sphere_entry(dx, dy, z_hi[p] - z, cas, sas, tns, r[p]))
+                hp = np.minimum(hp, ray_primitives.cylinder_entry(dx, dy, z, cas, sas, tns, r[p], z_lo[p], z_hi[p]))
+            h[sel] = np.minimum(h[sel], hp)
+        return h
+
+    def _cast_bullet(self, x: float, y: float, z: float, ca: np.ndarray, sa: np.ndarray, ce: np.ndarray,
+                     se: np.ndarray, reach: np.ndarray, slant: np.ndarray, body: np.ndarray, people_xy: np.ndarray,
+                     az_shift: float, people_yaw: np.ndarray | None) -> None:
+        """Bullet's ray casts (the reference caster): fills ``slant`` and ``body`` in place."""
+        cfg = self.config
         if cfg.cull:
-            cast, reach, wall_body = self._candidates(x, y, z, ca, sa, se / ce, reach, people_xy, off + yaw,
-                                                      people_yaw)
+            cast, reach, wall_body, _ = self._candidates(x, y, z, ca, sa, se / ce, reach, people_xy, az_shift,
+                                                         people_yaw)
             # a ray that meets a wall below its top ends there (unless Bullet finds a body before it)
             on_wall = wall_body >= 0
             slant[on_wall] = reach[on_wall] / ce[on_wall]
             body[on_wall] = wall_body[on_wall]
         else:
-            cast = np.ones(n, dtype=bool)
+            cast = np.ones(len(ca), dtype=bool)
         idx = np.nonzero(cast)[0]
         self.last_cast = len(idx)
         if len(idx):
@@ -171,22 +308,13 @@ class Lidar:
                 hit = uid >= 0
                 slant[sel[hit]] = frac[hit] * length[s:s + _BATCH][hit]
                 body[sel[hit]] = uid[hit]
-        ret = np.nonzero(np.isfinite(slant))[0]
-        r = slant[ret] + self.rng.normal(0.0, cfg.range_noise_m, size=len(ret))
-        ok = (r >= cfg.range_min_m) & (r <= cfg.range_max_m)
-        ret, r = ret[ok], r[ok]
-        self.last_bodies = body[ret]
-        pts = np.empty((len(r), 3), dtype=np.float32)
-        rc = r * ce[ret]
-        pts[:, 0] = rc * ca_s[ret]
-        pts[:, 1] = rc * sa_s[ret]
-        pts[:, 2] = r * se[ret]
-        return pts
 
     def _candidates(self, x: float, y: float, z: float, ca: np.ndarray, sa: np.ndarray, tan_el: np.ndarray,
                     reach: np.ndarray, people_xy: np.ndarray, az_shift: float,
-                    people_yaw: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Rays that could hit a body; reach clipped at the walls; the wall body each ray ends on (or -1).
+                    people_yaw: np.ndarray | None = None
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[np.ndarray]]:
+        """Rays that could hit a body; reach clipped at the walls; the wall body each ray ends on (or -1);
+        the rays each body's bounding cylinder selected (obstacles', then people's, in order).
 
         The walls are the inner faces of the bounds rectangle, from the ground to ``wall_height_m``:
         where a ray meets them is exact arithmetic, so wall returns are computed, not cast.
@@ -215,6 +343,8 @@ class Lidar:
         top = np.concatenate(tops)
         n = len(self._az)
         two_pi = 2 * math.pi
+        per_body: list[np.ndarray] = []  # the rays each bounding cylinder selected
+        sel_none = np.zeros(0, dtype=int)
         for (cx, cy, rho), h in zip(circ, top, strict=True):
             dx, dy = cx - x, cy - y
             dist = math.hypot(dx, dy)
@@ -234,10 +364,12 @@ class Lidar:
                         if i1 > i0:
                             parts.append(np.arange(i0, i1))
                 if not parts:
+                    per_body.append(sel_none)
                     continue
                 sel = np.concatenate(parts) if len(parts) > 1 else parts[0]
             ok = (reach[sel] >= r_min) & (z + r_min * tan_el[sel] <= h)
             cast[sel[ok]] = True
+            per_body.append(sel[ok])
         if people_yaw is not None and len(geo.obstacle_boxes) == len(geo.obstacle_circles):
             idx = np.nonzero(cast)[0]
             # a ray that ends within a millimetre of a wall gets Bullet's hit on it (its convex cast
@@ -248,7 +380,7 @@ class Lidar:
             keep = wall_end | self._may_hit_any(idx, x, y, z, ca, sa, tan_el, reach, people_xy, people_yaw,
                                                 az_shift)
             cast[idx[~keep]] = False
-        return cast, reach, wall_body
+        return cast, reach, wall_body, per_body
 
     def _may_hit_any(self, sel: np.ndarray, x: float, y: float, z: float, ca: np.ndarray, sa: np.ndarray,
                      tan_el: np.ndarray, reach: np.ndarray, people_xy: np.ndarray,

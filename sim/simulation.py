@@ -213,8 +213,10 @@ class Simulation:
             c, s = math.cos(self.robot.yaw), math.sin(self.robot.yaw)
             sx = self.robot.x + c * ext.x - s * ext.y
             sy = self.robot.y + s * ext.x + c * ext.y
-            points = self.lidar.scan(sx, sy, ext.z, self.robot.yaw + ext.yaw, self.scan_count, pp.pos[pp.present],
-                                     pp.yaw[pp.present])  # as _place_people placed the bodies
+            present = np.nonzero(pp.present)[0]
+            points = self.lidar.scan(sx, sy, ext.z, self.robot.yaw + ext.yaw, self.scan_count, pp.pos[present],
+                                     pp.yaw[present],  # as _place_people placed the bodies
+                                     [self.world.person_bodies[self.ids[i]] for i in present])
             if self.faults is not None:
                 points = self.faults.scan(points, self.t)
             if points is not None:  # None: a missing scan (a fault); the last one stays, with its stamp

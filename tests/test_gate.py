@@ -429,3 +429,32 @@ def test_a_person_walking_away_closes_the_gap_slower_than_one_standing():
     assert g.filter(cmd(1.0), 0.0).vx == pytest.approx(1.0)  # following a walker: not braked
     standing = gate(frame(tracks=[person(0.9, 0.0)]), **NO_ACCEL)
     assert standing.filter(cmd(1.0), 0.0).is_zero()  # the same gap to someone standing: braked
+
+
+@pytest.mark.parametrize("limits", [dict(vx_max=6.0, vy_max=4.0), {}])
+@pytest.mark.parametrize("seed", range(4))
+def test_reading_only_the_still_points_that_can_matter_changes_no_command(seed, limits, monkeypatch):
+    """The distance check reads the still points (scans, obstacles) near the robot only; the commands
+    equal reading them all, as the robot drives away from where each was seen, at random speeds."""
+    rng = np.random.default_rng(seed)
+    scans = [np.column_stack([rng.uniform(-8, 8, 3000), rng.uniform(-8, 8, 3000), rng.uniform(-0.3, 1.0, 3000)])
+             for _ in range(4)]
+
+    def commands(crop: bool) -> list[VelocityCommand]:
+        g = CommandGate(GateConfig(**limits, **NO_ACCEL))
+        if not crop:  # the reference: every remembered point, whatever the reach asked for
+            read = g._points
+            monkeypatch.setattr(g, "_points", lambda now, *_: read(now))
+        out = []
+        for k in range(40):
+            t = 0.05 * k
+            x, y = 0.04 * k * math.cos(seed), 0.04 * k * math.sin(seed)
+            g.observe(frame(t, x=x, y=y, yaw=0.1 * k, vx=rng_v[k, 0], vy=rng_v[k, 1], mode="lidar",
+                            points=scans[(k // 2) % 4], points_t=t - t % 0.1,
+                            obstacles=scans[(k + 1) % 4][::7, :2], tracks=[person(x + 0.8, y - 0.3, t)]))
+            out.append(g.filter(cmd(*rng_c[k]), t))
+        return out
+
+    rng_v = rng.uniform(-3, 3, (40, 2))
+    rng_c = rng.uniform(-5, 5, (40, 3))
+    assert commands(True) == commands(False)

@@ -11,7 +11,7 @@ import pytest
 from bt_companion.sim.lidar import Lidar, LidarConfig
 from bt_companion.sim.scenario import parse_scenario
 from bt_companion.sim.simulation import SimConfig, Simulation
-from bt_companion.sim.world import ROBOT_LENGTH_M, ROBOT_WIDTH_M
+from bt_companion.sim.world import PERSON_PRIMITIVES, ROBOT_LENGTH_M, ROBOT_WIDTH_M
 
 SCENE = """\
 format: bt_companion.scenario/1
@@ -66,8 +66,8 @@ def test_scan_of_a_person_3m_away_has_points_on_the_body_and_none_inside_the_rob
 def test_culled_scan_equals_casting_every_ray(sim):
     pp = sim.people
     for k in range(3):
-        full = Lidar(sim.world, replace(sim.lidar.config, cull=False), np.random.default_rng(k))
-        cull = Lidar(sim.world, replace(sim.lidar.config, cull=True), np.random.default_rng(k))
+        full = Lidar(sim.world, replace(sim.lidar.config, caster="bullet", cull=False), np.random.default_rng(k))
+        cull = Lidar(sim.world, replace(sim.lidar.config, caster="bullet", cull=True), np.random.default_rng(k))
         args = (sim.robot.x, sim.robot.y, 0.4, sim.robot.yaw, k, pp.pos[pp.present])
         a, b = full.scan(*args), cull.scan(*args)
         # the same returns from the same bodies; ranges agree to Bullet's convex-cast tolerance (rays differ in length)
@@ -111,8 +111,8 @@ def test_exact_culling_of_body_parts_changes_no_point(sim, sensor_z):
     # beside the person, near the box and the pillar, by a wall, in the open; facing all ways
     for k, (x, y, yaw) in enumerate([(0.0, 0.0, 0.3), (2.2, 0.4, 2.5), (5.0, -3.0, -0.7), (-3.2, -2.4, 1.9),
                                      (-9.2, 7.1, 0.0), (2.6, -0.1, 3.1)]):
-        cyl = Lidar(sim.world, sim.lidar.config, np.random.default_rng(k))
-        exact = Lidar(sim.world, sim.lidar.config, np.random.default_rng(k))
+        cyl = Lidar(sim.world, replace(sim.lidar.config, caster="bullet"), np.random.default_rng(k))
+        exact = Lidar(sim.world, replace(sim.lidar.config, caster="bullet"), np.random.default_rng(k))
         sim.world.set_robot_pose(x, y, yaw)
         args = (x, y, sensor_z, yaw, k, pp.pos[pp.present])
         a, b = cyl.scan(*args), exact.scan(*args, pp.yaw[pp.present])
@@ -122,3 +122,64 @@ def test_exact_culling_of_body_parts_changes_no_point(sim, sensor_z):
         cast_exact += exact.last_cast
     # from inside the robot's body every ray might hit it: nothing may be dropped then
     assert cast_exact < 0.9 * cast_cyl if sensor_z > 0.4 - 1e-9 else cast_exact <= cast_cyl
+
+
+def _surface_gap(sim: Simulation, point: np.ndarray, body: int) -> float:
+    """How far a world point lies from the exact surface of a body (a person, an obstacle, a wall)."""
+    world, pp = sim.world, sim.people
+    names = world.body_names
+    name = names[body]
+    if name.startswith("person"):
+        i = sim.ids.index(int(name[len("person"):]))
+        c, s = math.cos(pp.yaw[i]), math.sin(pp.yaw[i])
+        px, py = pp.pos[i]
+        return min(abs(math.dist(point, (px + c * ox - s * oy, py + s * ox + c * oy, min(max(point[2], lo), hi))) - r)
+                   for r, ox, oy, lo, hi in PERSON_PRIMITIVES)
+    if name.startswith("obstacle"):
+        ob = sim.scenario.obstacles[int(name[len("obstacle"):])]
+        if hasattr(ob, "radius"):  # an upright cylinder: distance to its side, or to its top
+            return min(abs(math.dist(point[:2], ob.center) - ob.radius), abs(point[2] - ob.height_m))
+        c, s = math.cos(ob.yaw), math.sin(ob.yaw)
+        dx, dy = point[0] - ob.center[0], point[1] - ob.center[1]
+        lx, ly = abs(c * dx + s * dy) - 0.5 * ob.size[0], abs(-s * dx + c * dy) - 0.5 * ob.size[1]
+        lz = point[2] - ob.height_m
+        return abs(max(lx, ly, lz)) if max(lx, ly, lz) <= 0 else math.hypot(max(lx, 0), max(ly, 0), max(lz, 0))
+    raise AssertionError(f"unexpected body {name}")
+
+
+@pytest.mark.parametrize("sensor_z", [0.4, 0.25])
+def test_analytic_caster_agrees_with_bullet(sim, sensor_z):
+    """The closed-form caster returns the rays Bullet returns, from the same bodies, to Bullet's ~1 mm.
+
+    Bullet's convex cast stops short of a surface by about a millimetre, by more on a ray that
+    meets it at a grazing angle, and reports a hit for some rays that pass within a
+    millimetre of a body. Rays whose returns differ more than 2 mm (about 1 in 200) must be
+    such grazing rays: the point Bullet returns lies within 2 mm of the exact surface. The
+    other way round, a ray that grazes an edge may miss in Bullet and hit here: rarer still.
+    """
+    pp = sim.people
+    present = np.nonzero(pp.present)[0]
+    bodies = [sim.world.person_bodies[sim.ids[i]] for i in present]
+    n_returns = n_grazing = n_only_fast = 0
+    for k, (x, y, yaw) in enumerate([(0.0, 0.0, 0.3), (2.2, 0.4, 2.5), (5.0, -3.0, -0.7), (-3.2, -2.4, 1.9),
+                                     (-9.2, 7.1, 0.0), (2.6, -0.1, 3.1), (1.3, 0.2, 0.0)]):
+        sim.world.set_robot_pose(x, y, yaw)
+        ref = Lidar(sim.world, replace(sim.lidar.config, caster="bullet"), np.random.default_rng(k))
+        fast = Lidar(sim.world, replace(sim.lidar.config, caster="analytic"), np.random.default_rng(k))
+        args = (x, y, sensor_z, yaw, k, pp.pos[present], pp.yaw[present], bodies)
+        a, b = ref.scan(*args), fast.scan(*args)
+        n_only_fast += len(np.setdiff1d(fast.last_rays, ref.last_rays))
+        _, ia, ib = np.intersect1d(ref.last_rays, fast.last_rays, return_indices=True)
+        ra = np.linalg.norm(a[ia].astype(float), axis=1) - ref.last_noise[ia]  # noiseless ranges
+        rb = np.linalg.norm(b[ib].astype(float), axis=1) - fast.last_noise[ib]
+        differ = (np.abs(ra - rb) > 2e-3) | (ref.last_bodies[ia] != fast.last_bodies[ib])
+        suspects = np.concatenate([np.nonzero(~np.isin(ref.last_rays, fast.last_rays))[0], ia[differ]])
+        c, s = math.cos(yaw), math.sin(yaw)
+        for i in suspects:
+            u = a[i].astype(float)
+            u *= 1.0 - ref.last_noise[i] / np.linalg.norm(u)
+            point = np.array([x + c * u[0] - s * u[1], y + s * u[0] + c * u[1], sensor_z + u[2]])
+            assert _surface_gap(sim, point, int(ref.last_bodies[i])) < 2e-3
+        n_returns += len(ref.last_rays)
+        n_grazing += len(suspects)
+    assert n_returns > 20000 and n_grazing < 0.01 * n_returns and n_only_fast < 0.0005 * n_returns

@@ -52,7 +52,7 @@ import threading
 from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -60,7 +60,7 @@ from bt_companion.clock import Clock
 from bt_companion.decisions import DecisionLog, NullDecisionLog
 from bt_companion.errors import ConfigError, did_you_mean
 from bt_companion.io import RobotIO, SensorFrame, sensor_pose_in_odom
-from bt_companion.model import VelocityCommand
+from bt_companion.model import RobotState, VelocityCommand
 from bt_companion.settings import check_settings, declared_settings, setting
 from bt_companion.track_hold import FiniteTrackHold
 
@@ -197,6 +197,20 @@ def _more_conservative(a: float, b: float) -> float:
     return a if abs(a) < abs(b) else b
 
 
+class _Memory(NamedTuple):
+    """What one frame showed, remembered for ``memory_s``: odom points, their stop radii and velocities."""
+
+    t: float
+    points: np.ndarray
+    radii: np.ndarray
+    vels: np.ndarray
+    # Still points (a scan's, the obstacle layer's): where the robot was, each point's squared
+    # distance from there, and the same for the points within ``near_m`` of there (the most
+    # the check needs at the speed limits), so that it reads only those that can matter.
+    still_from: tuple[np.ndarray, np.ndarray] | None = None
+    near: tuple[float, np.ndarray, np.ndarray] | None = None  # near_m, points, squared distances
+
+
 @dataclass(frozen=True)
 class _Scene:
     """The frame the gate last saw and when it was read."""
@@ -233,7 +247,7 @@ class CommandGate:
         self._track_hold = FiniteTrackHold()  # a track whose estimate broke is still someone: held, not dropped
         # (read time, odom points (K, 2), stop radius of each) of the frames within memory_s
         # (t, points (K, 2) odom, stop radii (K,), velocities (K, 2): a person's, zero for points)
-        self._memory: deque[tuple[float, np.ndarray, np.ndarray, np.ndarray]] = deque(maxlen=64)
+        self._memory: deque[_Memory] = deque(maxlen=64)
         # the command in force before the current instant (the acceleration limit's reference)
         self._base = VelocityCommand.zero()
         self._base_t: float | None = None
@@ -258,37 +272,53 @@ class CommandGate:
             key = (id(frame.points), frame.points_t)
             if key != self._scan_key:
                 self._scan_key = key
-                pts = self._scan_to_odom(frame)
-                self._memory.append((t, pts, np.full(len(pts), cfg.point_radius_m), np.zeros((len(pts), 2))))
+                self._remember_still(t, self._scan_to_odom(frame), frame.robot)
         instant = (t, frame.robot.t, frame.points_t, id(frame.obstacles) if frame.obstacles is not None else None,
                    tuple((tr.id, tr.x, tr.y, tr.vx, tr.vy) for tr in frame.tracks or ()))
         if instant == self._blocks_key:
             return  # the same data read again this instant (the tree and the monitor): remembered once
         self._blocks_key = instant
-        blocks: list[np.ndarray] = []
-        radii: list[np.ndarray] = []
-        vels: list[np.ndarray] = []
         if frame.obstacles is not None:
             obs = np.asarray(frame.obstacles, dtype=float)
             if obs.ndim == 2 and obs.shape[1] >= 2 and len(obs):
-                obs = obs[:, :2][np.isfinite(obs[:, :2]).all(axis=1)]
-                blocks.append(obs)
-                radii.append(np.full(len(obs), cfg.point_radius_m))
-                vels.append(np.zeros((len(obs), 2)))
+                self._remember_still(t, obs[:, :2][np.isfinite(obs[:, :2]).all(axis=1)], frame.robot)
         tracks = self._track_hold(frame.tracks, t) if frame.tracks else ()
         if tracks:
             rows = np.array([[tr.x, tr.y, tr.vx, tr.vy] for tr in tracks], dtype=float).reshape(-1, 4)
-            blocks.append(rows[:, :2])
-            radii.append(np.full(len(rows), cfg.person_radius_m))
-            vels.append(rows[:, 2:])
-        if blocks:
-            self._memory.append((t, np.vstack(blocks), np.concatenate(radii), np.vstack(vels)))
-        while self._memory and self._memory[0][0] < t - cfg.memory_s - _EPS:
+            self._memory.append(_Memory(t, rows[:, :2], np.full(len(rows), cfg.person_radius_m), rows[:, 2:]))
+        while self._memory and self._memory[0].t < t - cfg.memory_s - _EPS:
             self._memory.popleft()
 
-    def _points(self, now: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Every point (odom, (K, 2)) seen within ``memory_s`` of ``now``, its stop radius and velocity."""
-        recent = [(p, r, v) for t, p, r, v in self._memory if t >= now - self.config.memory_s - _EPS and len(p)]
+    def _remember_still(self, t: float, points: np.ndarray, robot: RobotState) -> None:
+        cfg = self.config
+        centre = np.array([robot.x, robot.y])
+        d2 = np.sum((points - centre) ** 2, axis=1)
+        v = math.hypot(cfg.vx_max, cfg.vy_max)  # the reach at the speed limits, for a robot that moves on
+        near_m = cfg.point_radius_m + v * (cfg.reaction_s + cfg.memory_s) + v * v / (2 * cfg.brake_decel_mps2)
+        close = d2 <= near_m * near_m
+        self._memory.append(_Memory(t, points, np.full(len(points), cfg.point_radius_m), np.zeros((len(points), 2)),
+                                    (centre, d2), (near_m, points[close], d2[close])))
+
+    def _points(self, now: float, still_reach: float = math.inf,
+                robot_xy: tuple[float, float] = (0.0, 0.0)) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Every point (odom, (K, 2)) seen within ``memory_s`` of ``now``, its stop radius and velocity.
+
+        Of the still points only those within ``still_reach`` of ``robot_xy`` come back: each
+        still entry knows its points' distances from where the robot was, and the robot has
+        moved by at most the distance between the two places since (a triangle inequality).
+        """
+        recent = []
+        for m in self._memory:
+            if m.t < now - self.config.memory_s - _EPS or not len(m.points):
+                continue
+            if m.still_from is not None and m.near is not None and math.isfinite(still_reach):
+                centre, d2 = m.still_from
+                need = still_reach + math.dist(centre, robot_xy)
+                near_m, near_pts, near_d2 = m.near
+                pts = near_pts[near_d2 <= need * need] if need <= near_m else m.points[d2 <= need * need]
+                recent.append((pts, m.radii[:len(pts)], m.vels[:len(pts)]))  # alike for all still points
+            else:
+                recent.append((m.points, m.radii, m.vels))
         if not recent:
             return np.zeros((0, 2)), np.zeros(0), np.zeros((0, 2))
         return (np.vstack([p for p, _, _ in recent]), np.concatenate([r for _, r, _ in recent]),
@@ -477,16 +507,18 @@ class CommandGate:
         v = np.array([cmd.vx, cmd.vy])
         if scene is None or not v.any():
             return cmd
-        points, all_radii, all_vels = self._points(now)
-        if not len(points):
-            return cmd
         cfg = self.config
         robot = scene.frame.robot
+        fastest = max(float(np.hypot(*v)), math.hypot(robot.vx, robot.vy))  # the most any closing speed can be
+        # a still point matters only within its radius plus the braking distance (the `near` test below)
+        still_reach = cfg.point_radius_m + fastest * cfg.reaction_s + fastest ** 2 / (2 * cfg.brake_decel_mps2)
+        points, all_radii, all_vels = self._points(now, still_reach + 1e-6, (robot.x, robot.y))
+        if not len(points):
+            return cmd
         c, s = math.cos(robot.yaw), math.sin(robot.yaw)
         d = points - np.array([robot.x, robot.y])
         rel = np.column_stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]])  # body frame
         dist = np.hypot(rel[:, 0], rel[:, 1])
-        fastest = max(float(np.hypot(*v)), math.hypot(robot.vx, robot.vy))  # the most any closing speed can be
         stop_s = cfg.reaction_s + fastest / cfg.brake_decel_mps2  # the longest the robot takes to stand
         walk = np.hypot(all_vels[:, 0], all_vels[:, 1])
         near = dist < all_radii + fastest * cfg.reaction_s + fastest ** 2 / (2 * cfg.brake_decel_mps2) + walk * stop_s
