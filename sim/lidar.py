@@ -1,4 +1,4 @@
-"""A Livox MID-360-like 3D LiDAR by batched ray casts in pybullet.
+"""A Livox MID-360-like 3D LiDAR: scans cast in closed form against the sim's shapes (or by pybullet).
 
 The MID-360 sees 360 deg around and -7 deg to +52 deg vertically, 0.1-40 m, at 10 Hz, with a
 non-repetitive pattern. Here a scan is N rays on a golden-ratio spiral over that band; each
@@ -7,11 +7,20 @@ ones as the real sensor's rosette does. Ranges get Gaussian noise (2 cm). Points
 an (K, 3) float32 cloud in the sensor frame (x forward, z up), K <= N (rays that return
 nothing are dropped, as a real driver drops them).
 
-Speed, and why the scan is still honest. pybullet's ``rayTestBatch`` costs about a
-microsecond a ray that meets nothing, most of it building one Python tuple per ray, and
-several for a ray that comes near a body (Bullet's convex cast). Four exact shortcuts cut
-the number of rays it must cast (to about 2-5 % of a scan with 12 people around), without
-changing a point:
+Two casters (``LidarConfig.caster``), the same scan to Bullet's tolerance:
+- ``analytic`` (the default): every body in the world is an upright box, an upright
+  cylinder, or made of upright capsules and spheres (people), so where a ray first meets one
+  is closed-form arithmetic (``sim/ray_primitives.py``), a dozen numpy operations for all the
+  rays near a body. The ground (the plane z = 0) and the walls (the inner faces of the bounds
+  rectangle) are closed-form too. Only the rays a body's bounding cylinder selects are tested
+  against it (shortcuts 1-3 below), and of a person only the parts whose height the ray
+  passes there. A whole scan costs about 2 ms; Bullet's convex casts cost 3-15 us a ray.
+- ``bullet``: pybullet's ``rayTestBatch`` against the same bodies, the reference. Its convex
+  cast stops about a millimetre short of a surface (more at grazing incidence) and reports a
+  hit for some rays that pass within a millimetre of a body; ``tests/test_sim_lidar.py``
+  checks that the two differ only there.
+
+Bullet's casting is cut by four exact shortcuts, which change no point:
 1. The ground is the plane z = 0, so a ray that hits nothing else ends on it at a range
    known in closed form; rays are cast only up to the ground and the ground point is computed.
 2. The walls are the inner faces of the bounds rectangle, so where a ray meets a wall (or
