@@ -37,10 +37,12 @@ from __future__ import annotations
 import argparse
 import importlib
 import importlib.util
+import itertools
 import json
 import re
 import sys
 import time
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -160,35 +162,28 @@ def _in_combination(row: dict[str, Any], combination: dict[str, Any]) -> bool:
     return all(str(row.get(f"{SWEEP_PREFIX}{k}", "")) == str(v) for k, v in combination.items())
 
 
-def run(args: argparse.Namespace) -> int:
-    from bt_companion.reasoning.profiles import resolve_profile
-    from bt_companion.sim.bench import (
-        RAY_HINT,
-        SWEEP_PREFIX,
-        CsvAppender,
-        aggregate,
-        crashed,
-        csv_fields,
-        episode_key,
-        label_counts,
-        labels_table,
-        paper_layout,
-        parse_sweeps,
-        plot_success,
-        plot_sweep,
-        read_csv,
-        run_jobs,
-        side_by_side,
-        sweep_columns,
-        sweep_label,
-        sweep_table,
-        write_csv,
-    )
-    from bt_companion.sim.faults import load_faults
-    from bt_companion.sim.scenario import Scenario, load_scenario
-    from bt_companion.tree.loader import load_tree
+@dataclass
+class _Plan:
+    """What a bench run will do, worked out (and every input checked) before any episode runs."""
 
-    # every input is checked before any episode runs
+    out: Path
+    methods: list[str]
+    sweep: Any  # sim.bench.Sweep
+    combinations: list[dict[str, Any]]
+    csv_path: Path
+    earlier: list[dict[str, Any]]  # the rows results.csv had
+    jobs: list[dict[str, Any]] = field(default_factory=list)
+    metas: list[dict[str, Any]] = field(default_factory=list)  # a job's row besides its metrics: method, sweep values
+    results: list[dict[str, Any]] = field(default_factory=list)  # rows kept from results.csv (resumed)
+    combo_scenarios: list[list[str]] = field(default_factory=list)  # the scenarios of each combination
+    pictures: list[tuple[str, Path]] = field(default_factory=list)  # (method, its recorded plot)
+    picture: str = ""  # the scenario whose plots go side by side
+    retried: int = 0  # crashed rows run again
+
+
+def _check_args(args: argparse.Namespace) -> None:
+    from bt_companion.sim.bench import RAY_HINT
+
     if not 1 <= args.seeds <= 1000:
         raise UserError(f"--seeds must be in 1..1000, got {args.seeds}")
     if args.workers is not None and not 1 <= args.workers <= 256:
@@ -198,6 +193,17 @@ def run(args: argparse.Namespace) -> int:
             raise UserError("--ray needs auto, local or a cluster's address")
         if importlib.util.find_spec("ray") is None:
             raise UserError(f"--ray needs Ray, which is not installed: {RAY_HINT}")
+
+
+def _plan(args: argparse.Namespace) -> _Plan:
+    """Every episode of methods x scenarios x seeds x sweep combinations, less those results.csv has."""
+    from bt_companion.reasoning.profiles import resolve_profile
+    from bt_companion.sim.bench import crashed, episode_key, parse_sweeps, read_csv, sweep_columns, sweep_label
+    from bt_companion.sim.faults import load_faults
+    from bt_companion.sim.scenario import Scenario, load_scenario
+    from bt_companion.tree.loader import load_tree
+
+    _check_args(args)
     sweep = parse_sweeps(args.sweep)
     if "group_size" in sweep.values and args.scenarios is not None:
         raise UserError("--scenarios cannot be given with --sweep group_size: each group size is its scenario "
@@ -210,7 +216,9 @@ def run(args: argparse.Namespace) -> int:
     methods = [load_tree(t).source.stem for t in args.trees]  # the method is the tree file's name (contract)
     if len(set(methods)) != len(methods):
         raise UserError(f"two trees share a file name: {methods}; rename one")
-    combinations = sweep.combinations()
+    csv_path = out / "results.csv"
+    plan = _Plan(out=out, methods=methods, sweep=sweep, combinations=sweep.combinations(), csv_path=csv_path,
+                 earlier=read_csv(csv_path) if csv_path.exists() else [])
     loaded: dict[str, Scenario] = {}
 
     def scenario_of(name: str) -> Scenario:
@@ -218,113 +226,132 @@ def run(args: argparse.Namespace) -> int:
             loaded[name] = load_scenario(name)
         return loaded[name]
 
-    csv_path = out / "results.csv"
-    earlier = read_csv(csv_path) if csv_path.exists() else []
-    done_before = {episode_key(r): r for r in earlier}
+    done_before = {episode_key(r): r for r in plan.earlier}
     faults_file = faults.source if faults is not None else None
     suffix = "_nogate" if args.no_gate else ""  # episodes without the gate are recorded apart
-    pictures: list[tuple[str, Path]] = []
     # the picture: s3 seed 0 of each method when s3 is run, else the first scenario; of the first combination
-    first = [scenario_of(sweep.apply({"scenario": a, "config": config}, combinations[0])["scenario"]).name
+    first = [scenario_of(sweep.apply({"scenario": a, "config": config}, plan.combinations[0])["scenario"]).name
              for a in scenario_args]
-    picture = PICTURE_SCENARIO if PICTURE_SCENARIO in first else first[0]
-    jobs: list[dict[str, Any]] = []
-    metas: list[dict[str, Any]] = []  # what a job's row says besides its metrics: the method, the sweep values
-    results: list[dict[str, Any]] = []  # this run's episodes for the tables: the earlier rows kept, the new ones run
-    combo_scenarios: list[list[str]] = []
-    retried = 0
-    for ci, combination in enumerate(combinations):
+    plan.picture = PICTURE_SCENARIO if PICTURE_SCENARIO in first else first[0]
+    for ci, combination in enumerate(plan.combinations):
+        if any(k in combination for k in REASONER_KEYS):
+            try:  # the profile a combination makes, checked as the episode would, once
+                resolve_profile(sweep.apply({"config": config}, combination)["config"], "vlm")
+            except UserError as exc:
+                raise UserError(f"--sweep {sweep_label(combination)}: {exc}") from None
         names: list[str] = []
-        checked = False
-        for tree, method in zip(args.trees, methods, strict=True):
-            for scenario_arg in scenario_args:
-                for seed in range(args.seeds):
-                    job = sweep.apply({"scenario": scenario_arg, "tree": tree, "seed": seed,
-                                       "perception": args.perception, "config": config, "faults": faults,
-                                       "gate": not args.no_gate}, combination)
-                    if not checked and any(k in combination for k in REASONER_KEYS):
-                        try:  # the profile a combination makes, checked as the episode would, once
-                            resolve_profile(job["config"], "vlm")
-                        except UserError as exc:
-                            raise UserError(f"--sweep {sweep_label(combination)}: {exc}") from None
-                    checked = True
-                    scenario = scenario_of(job["scenario"])
-                    if scenario.name not in names:
-                        names.append(scenario.name)
-                    meta = {"method": method, "scenario": scenario.name, "seed": seed,
-                            "perception": args.perception, "faults_file": faults_file, "gate": not args.no_gate,
-                            **sweep_columns(combination)}
-                    record = None
-                    if ci == 0 and scenario.name == picture and seed == min(PICTURE_SEED, args.seeds - 1):
-                        name = f"{method}_{scenario.name}_seed{seed}{_path_part(combination)}{suffix}"
-                        record = out / "episodes" / name
-                        pictures.append((method, record / "plot.png"))
-                    key = episode_key(meta)
-                    before = done_before.get(key)
-                    if before is not None and crashed(before):
-                        retried += 1  # a crash is not a result of the method: run it again
-                    elif before is not None and (record is None or (record / "plot.png").exists()):
-                        results.append(before)  # resumed: already in results.csv
-                        continue
-                    if record is not None:
-                        record.mkdir(parents=True, exist_ok=True)
-                        job["record_dir"] = record
-                    jobs.append(job)
-                    metas.append(meta)
-        combo_scenarios.append(names)
-    total = len(jobs)
-    if done_before:
-        print(f"resuming {csv_path}: {len(results)} of {len(results) + total} episodes already there"
-              + (f" ({retried} that crashed run again)" if retried else ""), file=sys.stderr)
+        for (tree, method), scenario_arg, seed in itertools.product(
+                zip(args.trees, methods, strict=True), scenario_args, range(args.seeds)):
+            job = sweep.apply({"scenario": scenario_arg, "tree": tree, "seed": seed, "perception": args.perception,
+                               "config": config, "faults": faults, "gate": not args.no_gate}, combination)
+            scenario = scenario_of(job["scenario"])
+            if scenario.name not in names:
+                names.append(scenario.name)
+            meta = {"method": method, "scenario": scenario.name, "seed": seed, "perception": args.perception,
+                    "faults_file": faults_file, "gate": not args.no_gate, **sweep_columns(combination)}
+            record = None
+            if ci == 0 and scenario.name == plan.picture and seed == min(PICTURE_SEED, args.seeds - 1):
+                record = out / "episodes" / f"{method}_{scenario.name}_seed{seed}{_path_part(combination)}{suffix}"
+                plan.pictures.append((method, record / "plot.png"))
+            before = done_before.get(episode_key(meta))
+            if before is not None and crashed(before):
+                plan.retried += 1  # a crash is not a result of the method: run it again
+            elif before is not None and (record is None or (record / "plot.png").exists()):
+                plan.results.append(before)  # resumed: already in results.csv
+                continue
+            if record is not None:
+                record.mkdir(parents=True, exist_ok=True)
+                job["record_dir"] = record
+            plan.jobs.append(job)
+            plan.metas.append(meta)
+        plan.combo_scenarios.append(names)
+    return plan
+
+
+def _execute(plan: _Plan, args: argparse.Namespace) -> None:
+    """Run the plan's jobs (pool or Ray), appending each row to results.csv as it finishes."""
+    from bt_companion.sim.bench import (
+        SWEEP_PREFIX,
+        CsvAppender,
+        crashed,
+        csv_fields,
+        episode_key,
+        run_jobs,
+        sweep_label,
+        write_csv,
+    )
+
+    total = len(plan.jobs)
+    if plan.earlier:
+        print(f"resuming {plan.csv_path}: {len(plan.results)} of {len(plan.results) + total} episodes already there"
+              + (f" ({plan.retried} that crashed run again)" if plan.retried else ""), file=sys.stderr)
     workers = min(args.workers or available_cpus(), max(1, total))
     if total:
         how = (f"Ray ({args.ray})" if args.ray is not None else
                f"{workers} worker processes" if workers > 1 else "this process, one after another")
         print(f"running {total} episodes in {how}", file=sys.stderr)
-    swept = [f"{SWEEP_PREFIX}{k}" for k in sweep.keys]
-    fields = csv_fields([*[c for c in (earlier[0] if earlier else {}) if c.startswith(SWEEP_PREFIX)], *swept])
-    appender = CsvAppender(csv_path, fields)
+    keys = plan.sweep.keys
+    swept = [f"{SWEEP_PREFIX}{k}" for k in keys]
+    fields = csv_fields([*[c for c in (plan.earlier[0] if plan.earlier else {}) if c.startswith(SWEEP_PREFIX)],
+                         *swept])
+    appender = CsvAppender(plan.csv_path, fields)
     progress = Progress(total, verbose=args.verbose > 0)
     new: dict[int, dict[str, Any]] = {}
 
     def report(index: int, r: dict[str, Any]) -> None:
-        r.update(metas[index])  # the identity as the bench knows it (a crashed episode's row has only this)
+        r.update(plan.metas[index])  # the identity as the bench knows it (a crashed episode's row has only this)
         new[index] = r
         appender.add(r)
-        combo = {k: r[f"{SWEEP_PREFIX}{k}"] for k in sweep.keys}
+        combo = {k: r[f"{SWEEP_PREFIX}{k}"] for k in keys}
         where = f"{r['method']} {r['scenario']} seed {r['seed']}" + (f" ({sweep_label(combo)})" if combo else "")
         outcome = (f"CRASHED {r['error']}" if crashed(r) else
                    f"success {r['success']} collision {r['collision']} CD {r['comfortable_distance_m']}")
         progress.update(f"{where}: {outcome}")
 
-    t0 = time.monotonic()
     try:
-        run_jobs(jobs, workers, report, ray_address=args.ray)
+        run_jobs(plan.jobs, workers, report, ray_address=args.ray)
     finally:
         progress.close()
         appender.close()
-    results += [new[i] for i in sorted(new)]
+    plan.results += [new[i] for i in sorted(new)]
     # the file again in one piece: the earlier rows this run did not re-run, then this run's
-    rerun = {episode_key(r) for r in results}
-    write_csv(csv_path, [r for r in earlier if episode_key(r) not in rerun] + results, fields)
+    rerun = {episode_key(r) for r in plan.results}
+    write_csv(plan.csv_path, [r for r in plan.earlier if episode_key(r) not in rerun] + plan.results, fields)
 
+
+def _write_report(plan: _Plan, args: argparse.Namespace) -> str:
+    """results.md, the plots and the JSON (with --json); returns the tables printed on stdout."""
+    from bt_companion.sim.bench import (
+        aggregate,
+        crashed,
+        label_counts,
+        labels_table,
+        paper_layout,
+        plot_success,
+        plot_sweep,
+        side_by_side,
+        sweep_label,
+        sweep_table,
+    )
+
+    sweep, methods, results, out = plan.sweep, plan.methods, plan.results, plan.out
     header = (f"perception: {args.perception}, seeds: {args.seeds}, offline reasoner unless --config "
               + ("or a sweep " if sweep.keys else "") + "says otherwise"
               + (f", faults: {args.faults}" if args.faults else "")
-               + (", WITHOUT the command gate (sim only: the controllers alone)" if args.no_gate else ""))
+              + (", WITHOUT the command gate (sim only: the controllers alone)" if args.no_gate else ""))
     if sweep.keys:
         header += ", sweep: " + "; ".join(f"{k} = {', '.join(map(str, v))}" for k, v in sweep.values.items())
     n_crashed = sum(crashed(r) for r in results)
     if n_crashed:
         header += (f"\n\n**{n_crashed} episode(s) crashed**: counted as failures; the exception is in results.csv's "
                    "`error` column")
-    picture_file = f"methods_{picture}{suffix}.png"
-    drawn = [(m, p) for m, p in pictures if p.exists()]  # a remote Ray node's recording may not be here
+    picture_file = f"methods_{plan.picture}{'_nogate' if args.no_gate else ''}.png"
+    drawn = [(m, p) for m, p in plan.pictures if p.exists()]  # a remote Ray node's recording may not be here
     side_by_side(out / picture_file, drawn)
-    figure = (f"![each method on {picture}, seed {PICTURE_SEED}]({picture_file})" if drawn else "")
+    figure = (f"![each method on {plan.picture}, seed {PICTURE_SEED}]({picture_file})" if drawn else "")
     if not sweep.keys:
         stats = aggregate(results)
-        names = combo_scenarios[0]
+        names = plan.combo_scenarios[0]
         table = paper_layout(stats, methods, names)
         labels = labels_table(label_counts(results), stats, methods, names)
         (out / "results.md").write_text(f"{header}\n\n{table}\n\n{labels}\n\n{figure}\n", encoding="utf-8")
@@ -334,7 +361,7 @@ def run(args: argparse.Namespace) -> int:
     else:
         blocks: list[str] = []
         as_json = {}
-        for combination, names in zip(combinations, combo_scenarios, strict=True):
+        for combination, names in zip(plan.combinations, plan.combo_scenarios, strict=True):
             rows = [r for r in results if _in_combination(r, combination)]
             cstats = aggregate(rows)
             label = sweep_label(combination)
@@ -348,11 +375,22 @@ def run(args: argparse.Namespace) -> int:
         plot_sweep(out / "sweep.png", results, methods, sweep)
         figures = f"![SR against {sweep.keys[0]}](sweep.png)" + (f"\n\n{figure}" if figure else "")
         (out / "results.md").write_text(f"{header}\n\n{printed}\n\n{figures}\n", encoding="utf-8")
-    print(printed)
     if args.json:
-        print(json.dumps(as_json, indent=2))
+        printed += "\n" + json.dumps(as_json, indent=2)
+    return printed
+
+
+def run(args: argparse.Namespace) -> int:
+    from bt_companion.sim.bench import crashed
+
+    plan = _plan(args)  # every input is checked before any episode runs
+    total = len(plan.jobs)
+    t0 = time.monotonic()
+    _execute(plan, args)
+    print(_write_report(plan, args))
     elapsed = time.monotonic() - t0
-    print(f"bench: {len(results)} episodes ({total} run now in {_duration(elapsed)}, {len(results) - total} from "
-          f"results.csv), {n_crashed} crashed" + (" (see the error column of results.csv)" if n_crashed else ""),
-          file=sys.stderr)
+    n_crashed = sum(crashed(r) for r in plan.results)
+    print(f"bench: {len(plan.results)} episodes ({total} run now in {_duration(elapsed)}, "
+          f"{len(plan.results) - total} from results.csv), {n_crashed} crashed"
+          + (" (see the error column of results.csv)" if n_crashed else ""), file=sys.stderr)
     return 0
