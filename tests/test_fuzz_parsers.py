@@ -4,8 +4,11 @@ For each target (trees, scenarios, run configs, eval-groups files, VLM answers) 
 drives the same mutators as the long run (``benchmarks/fuzz_parsers.py --inputs 10000``) from
 the shipped files and valid examples: each input must be accepted or refused with the
 project's one-line error naming the place, never raise anything else, and finish within
-``BUDGET_S`` (a SIGALRM watchdog: a parser stuck in a Python loop fails the test instead
-of hanging the suite). Every fourth input also goes through the CLI, which must exit 2 with
+``BUDGET_S`` of CPU time (a SIGPROF watchdog: a parser stuck in a Python loop fails the test
+instead of hanging the suite; CPU time, not wall time, so that a loaded machine, where the
+suite shares two cores with other work, does not turn a slow input into a "hang"; a
+wall-clock backstop of ``BACKSTOP`` budgets catches an input that blocks without computing).
+Every fourth input also goes through the CLI, which must exit 2 with
 one ``error:`` line. A failure Hypothesis finds is fixed in the parser and pinned as a case
 in ``tests/test_fuzz_regressions.py``.
 """
@@ -25,6 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent / "benchmarks"))
 import fuzz_parsers as fz
 
 BUDGET_S = 2.0
+BACKSTOP = 10  # wall-clock limit, in budgets
 #: Inputs per target: the suite's share (the whole file runs in about 15 s on a shared core).
 EXAMPLES = {"tree": 100, "scenario": 100, "run_config": 100, "eval_groups": 100, "vlm_answer": 300,
             "faults": 100, "ros_messages": 200}
@@ -50,19 +54,24 @@ class _Hang(Exception):
 
 
 def _alarm(signum, frame):
-    raise _Hang(f"no result within {BUDGET_S} s")
+    clock = "CPU" if signum == signal.SIGPROF else "wall-clock"
+    raise _Hang(f"no result within {BUDGET_S if signum == signal.SIGPROF else BUDGET_S * BACKSTOP} s of {clock} time")
 
 
 def check_within_budget(t: fz.Target, sample: fz.Sample, folder: Path, with_cli: bool) -> fz.Result:
-    old = signal.signal(signal.SIGALRM, _alarm)
-    signal.setitimer(signal.ITIMER_REAL, BUDGET_S * (2 if with_cli else 1))
+    budget = BUDGET_S * (2 if with_cli else 1)
+    old_prof, old_alarm = signal.signal(signal.SIGPROF, _alarm), signal.signal(signal.SIGALRM, _alarm)
+    signal.setitimer(signal.ITIMER_PROF, budget)
+    signal.setitimer(signal.ITIMER_REAL, budget * BACKSTOP)
     try:
         return fz.check(t, sample, folder, with_cli=with_cli)
     except _Hang as exc:
         return fz.Result("hang", BUDGET_S, str(exc))
     finally:
+        signal.setitimer(signal.ITIMER_PROF, 0)
         signal.setitimer(signal.ITIMER_REAL, 0)
-        signal.signal(signal.SIGALRM, old)
+        signal.signal(signal.SIGPROF, old_prof)
+        signal.signal(signal.SIGALRM, old_alarm)
 
 
 @pytest.fixture(scope="module")
