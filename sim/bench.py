@@ -211,8 +211,10 @@ def crash_result(kwargs: dict[str, Any], exc: BaseException) -> dict[str, Any]:
 def _run_job(job: tuple[int, dict[str, Any], bool]) -> tuple[int, dict[str, Any]]:
     """One episode of a bench, in whichever process runs it (this one, a pool's, a Ray worker)."""
     from bt_companion.errors import UserError
+    from bt_companion.reasoning.profiles import default_notice_given
     from bt_companion.sim.runner import run_episode
 
+    default_notice_given()  # the bench's header says which reasoner runs without a config
     index, kwargs, catch = job
     if not catch:
         return index, run_episode(**kwargs)

@@ -246,6 +246,15 @@ def _positive(profile: Mapping[str, Any], key: str, default: float, where: str) 
     return float(v)
 
 
+def default_notice_given() -> None:
+    """Say no more that ``vlm`` resolves to the geometric reasoner: the caller has told the user.
+
+    A bench states it once in its header; without this, each of its episode processes
+    would log the same line again.
+    """
+    _logged_defaults.add("vlm")
+
+
 def resolve_profile(config: Mapping[str, Any] | None, name: str) -> ReasonerProfile:
     """The profile ``name`` from ``config["reasoners"]``; ConfigError says what is wrong and where.
 
