@@ -325,3 +325,56 @@ def test_a_cell_answer_that_a_wobble_made_unsafe_moves_to_a_safe_neighbour() -> 
     assert max(abs(nudged[0] - edge[0]), abs(nudged[1] - edge[1])) == 1
     blocked = dataclasses.replace(space, unsafe=np.ones_like(space.unsafe))
     assert nudge_to_safe(*edge, blocked, tick.scene) is None
+
+
+class _RecordingReasoner(ScriptedReasoner):
+    """Also keeps the scene and grid each cell question was asked about."""
+
+    def __init__(self, **kw: Any) -> None:
+        super().__init__(**kw)
+        self.asked: list[tuple[Scene, Any]] = []
+
+    def select_cell(self, scene: Scene, group: Group, space: Any, previous: Cell | None) -> CellAnswer:
+        self.asked.append((scene, space))
+        return super().select_cell(scene, group, space, previous)
+
+
+def test_a_cell_question_asks_about_the_scene_its_answer_will_arrive_in() -> None:
+    """With a 2 s forecast the request shows everyone 2 s on and the grid built there; 0 asks the live scene."""
+    tick = _cell_tick(10.0)
+    rc = _safe_cell(tick.space)
+    for forecast, ahead in ((2.0, 2.0), (0.0, 0.0)):
+        reasoner = _RecordingReasoner(cell=rc)
+        service = FakeService(reasoner, ScriptedReasoner(cell=rc), ManualClock(10.0), period_s=100.0)
+        CellQuestion(AskConfig(forecast_s=forecast)).step(service, tick, 0, 10.0)
+        (scene, space), = reasoner.asked
+        assert scene.t == pytest.approx(10.0 + ahead)
+        for now, later in zip(tick.scene.tracks, scene.tracks, strict=True):
+            assert (later.x, later.y) == pytest.approx((now.x + now.vx * ahead, now.y + now.vy * ahead))
+            assert later.history[-1, 1] == pytest.approx(later.x)  # the trail leads to where they will be
+        assert scene.robot.x == pytest.approx(tick.scene.robot.x + tick.scene.robot.vx * ahead)
+        shift = np.array(space.origin) - np.array(tick.space.origin)
+        assert shift == pytest.approx(np.array(tick.space.velocity) * ahead, abs=1e-9)
+        assert (space.n_rows, space.n_cols) == (tick.space.n_rows, tick.space.n_cols)
+        assert np.array_equal(scene.obstacles, tick.scene.obstacles)
+
+
+def test_the_forecast_horizon_is_the_median_of_the_last_latencies_and_none_for_the_geometric_itself() -> None:
+    tick = _cell_tick(10.0)
+    rc = _safe_cell(tick.space)
+    q = CellQuestion(AskConfig())
+    reasoner = _RecordingReasoner(cell=rc)
+    service = FakeService(reasoner, ScriptedReasoner(cell=rc), ManualClock(10.0), period_s=100.0)
+    assert q.forecast_horizon_s() == 0.0  # nothing known yet: the live scene
+    q.delays.extend([9.0, 1.0, 3.0, 2.0, 2.5, 4.0])
+    assert q.forecast_horizon_s() == 2.5  # the median of the last five
+    q.delays.extend([30.0] * 5)
+    assert q.forecast_horizon_s() == 5.0  # capped
+    # every answer taken in adds its delay from asking
+    q.step(service, tick, 0, 10.0)
+    assert q.delays[-1] == pytest.approx(0.0)  # the scripted reasoner answers inline, on the same tick
+    plain = FakeService(reasoner, reasoner, ManualClock(10.0), period_s=100.0, distinct=False)
+    geometric = CellQuestion(AskConfig())
+    geometric.delays.extend([2.0] * 5)
+    geometric.step(plain, tick, 0, 10.0)
+    assert reasoner.asked[-1][0].t == 10.0  # the geometric reasoner answers at once: no forecast

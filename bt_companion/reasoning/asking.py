@@ -23,6 +23,7 @@ when there is none. The concrete questions are in ``reasoning/questions.py``.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, ClassVar, Generic, Protocol, TypeVar
@@ -69,6 +70,11 @@ class AskConfig:
                                       above=0.0)
     fallback_period_s: float = setting(0.5, "recompute the geometric fallback this often while in force",
                                        minimum=0.0)
+    forecast_s: float | None = setting(
+        None, "ask about the scene this far ahead (s), since the answer comes that late: people and the robot "
+              "moved on at their velocities (default: the median latency of the last answers; 0: the scene as "
+              "it is; only questions about a place forecast, and never for the geometric reasoner itself)",
+        minimum=0.0, maximum=10.0)
 
     def __post_init__(self) -> None:
         check_settings(self)
@@ -88,6 +94,11 @@ class Choice(Generic[T]):
     value: T | None
     source: str
     fallback: bool
+
+
+#: The latencies the forecast horizon is the median of, and its cap (s): a reasoner slower than
+#: that answers about a scene a constant-velocity forecast cannot foresee anyway.
+FORECAST_SAMPLES, FORECAST_MAX_S = 5, 5.0
 
 
 class AskSchedule:
@@ -168,6 +179,7 @@ class Question(ABC, Generic[In, T]):
         self.distinct = True  # the answers come from another reasoner than the fallback (set each step)
         self._fallback_on: bool | None = None
         self._logged_error: str | None = None
+        self.delays: deque[float] = deque(maxlen=FORECAST_SAMPLES)  # ask-to-tick delays of the last answers
 
     # -- the steps, written once ----------------------------------------------------------
     def step(self, service: ServiceLike, tick: In, requery: int, now: float) -> Choice[T]:
@@ -181,10 +193,13 @@ class Question(ABC, Generic[In, T]):
         self._last_requery = requery
         choice = self.choose(service, tick, now)
         if self.schedule.due(now, service.default_period_s, channel.busy):
-            channel.submit(*self.request(tick, choice.value if choice.value is not None else self.previous))
+            ahead = self.forecast_horizon_s() if self.distinct else 0.0
+            asked = self.forecast(tick, ahead) if ahead > 0.0 else tick
+            channel.submit(*self.request(asked, choice.value if choice.value is not None else self.previous))
             self.schedule.asked(now)
             self.on_asked(tick)
-            self.decisions.record(now, "ask", question=self.name, profile=self.profile, scene_t=self.scene_t(tick))
+            self.decisions.record(now, "ask", question=self.name, profile=self.profile, scene_t=self.scene_t(asked),
+                                  **({"forecast_s": round(ahead, 3)} if asked is not tick else {}))
             if self._collect(channel, channel.poll()):  # an inline reasoner without a latency model answers at once
                 choice = self.choose(service, tick, now)
         service.note_source(self.name, choice.source, choice.fallback)
@@ -229,6 +244,7 @@ class Question(ABC, Generic[In, T]):
     def _collect(self, channel: QuestionChannel[Any], delivered: Delivered[Any] | None) -> bool:
         """Log what a poll brought (an answer, or why none came); True if an answer was delivered."""
         if delivered is not None:
+            self.delays.append(self.now - delivered.submitted_t)
             answer = delivered.answer
             if getattr(answer, "ok", False):
                 self.decisions.record(self.now, "answer", question=self.name, backend=getattr(answer, "backend", ""),
@@ -254,7 +270,22 @@ class Question(ABC, Generic[In, T]):
         scene = getattr(tick, "scene", None)
         return getattr(scene, "t", None)
 
+    def forecast_horizon_s(self) -> float:
+        """How far ahead to ask: the configured ``forecast_s``, else the median delay of the last
+        answers from asking to the tick that took them in (0 before the first one: nothing is known
+        about the reasoner's latency yet). Measured at ticks, so that a replay, whose answers come
+        at the recorded ticks, forecasts alike."""
+        if self.config.forecast_s is not None:
+            return self.config.forecast_s
+        recent = sorted(self.delays)
+        return min(recent[len(recent) // 2], FORECAST_MAX_S) if recent else 0.0
+
     # -- what a question fills in ---------------------------------------------------------
+    def forecast(self, tick: In, ahead_s: float) -> In:
+        """The inputs as they will be ``ahead_s`` from now, to ask about (default: as they are:
+        who is in a group does not change by walking on)."""
+        return tick
+
     def changed(self, tick: In) -> bool:
         """A reason to ask again at once besides ``requery`` (default: none)."""
         return False

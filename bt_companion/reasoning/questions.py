@@ -7,6 +7,7 @@ IdentifyGroup and SelectCell are thin adapters that read ports, call ``step`` an
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import math
 from dataclasses import dataclass
@@ -21,7 +22,7 @@ from bt_companion.reasoning.evidence import EvidenceConfig, Settled, settle_grou
 from bt_companion.reasoning.parse import AnswerRejected, check_cell
 from bt_companion.reasoning.worker import Delivered
 from bt_companion.settings import check_settings, setting
-from bt_companion.space import InteractionSpace
+from bt_companion.space import InteractionSpace, build_space
 
 log = logging.getLogger(__name__)
 
@@ -254,6 +255,29 @@ class CellQuestion(Question[CellTick, Cell]):
 
     def request(self, tick: CellTick, in_force: Cell | None) -> tuple[Any, ...]:
         return (tick.scene, tick.group, tick.space, in_force)
+
+    def forecast(self, tick: CellTick, ahead_s: float) -> CellTick:
+        """The scene ``ahead_s`` on, and the grid built there: an answer seconds late is about a
+        place the group has walked away from (in a passage, a cell beside the group asked at its
+        entrance is in a wall when the answer comes). Everyone moves on at their velocity, the
+        robot too; the obstacles stay; the grid keeps the live one's parameters and heading."""
+        scene = tick.scene
+        tracks = tuple(dataclasses.replace(
+            tr, t=tr.t + ahead_s, x=tr.x + tr.vx * ahead_s, y=tr.y + tr.vy * ahead_s,
+            history=np.vstack([tr.history.reshape(-1, 3),
+                               [[tr.t + ahead_s, tr.x + tr.vx * ahead_s, tr.y + tr.vy * ahead_s]]]))
+            for tr in scene.tracks)
+        r = scene.robot
+        c, s = math.cos(r.yaw), math.sin(r.yaw)  # the robot's velocity is in its body frame
+        robot = dataclasses.replace(r, t=r.t + ahead_s, x=r.x + (c * r.vx - s * r.vy) * ahead_s,
+                                    y=r.y + (s * r.vx + c * r.vy) * ahead_s)
+        ahead = dataclasses.replace(scene, t=scene.t + ahead_s, robot=robot, tracks=tracks)
+        heading = tick.space.yaw if tick.space.frame == "heading" else None
+        try:
+            space = build_space(ahead, tick.group, tick.space.params, heading=heading)
+        except ValueError:  # no member visible: cannot happen for a tick that has a space, but be safe
+            return tick
+        return dataclasses.replace(tick, scene=ahead, space=space)
 
     def on_asked(self, tick: CellTick) -> None:
         self._asked_members = tick.group.members

@@ -156,6 +156,8 @@ class VlmReasoner:
         self._trail_lock = threading.Lock()  # the group and cell questions run on two threads
         self._group_prompt = load_prompt("identify_group")
         self._cell_prompt = load_prompt("select_cell")
+        # (scene t, PNG) of the last interaction-space picture sent: what RViz's reasoner_image shows
+        self.last_space_png: tuple[float, bytes] | None = None
 
     # -- the two questions ------------------------------------------------------------
     def identify_group(self, scene: Scene, previous: Group | None) -> GroupAnswer:
@@ -197,6 +199,8 @@ class VlmReasoner:
         png = render.encode_png(render.render_space_image(
             scene, group, space, previous=previous, robot_trail=self._trail(scene.t), trail_s=self.trail_s
         )) if sees else b""
+        if png:
+            self.last_space_png = (scene.t, png)
         example = prompt_examples.cell_example_png(self.trail_s) if sees else b""
         request = VlmRequest(
             texts.system, texts.user, png, "companion_cell", cell_schema(space.n_rows, space.n_cols),
