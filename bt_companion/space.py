@@ -249,14 +249,15 @@ def _blocked(centres: np.ndarray, origin: np.ndarray, points: np.ndarray, radius
     pts = points[np.all((points >= lo) & (points <= hi), axis=1)]
     if len(pts) == 0:
         return out
-    ab = flat - origin  # (C, 2)
-    ab2 = np.maximum((ab * ab).sum(axis=1), 1e-12)
+    # by components, (C, P) each: sums over a trailing axis of length 2 cost several times more
+    abx, aby = (flat[:, 0] - origin[0])[:, None], (flat[:, 1] - origin[1])[:, None]  # (C, 1)
+    ab2 = np.maximum(abx * abx + aby * aby, 1e-12)
     hit = np.zeros(len(flat), dtype=bool)
     for k in range(0, len(pts), 1024):
-        ap = pts[None, k : k + 1024, :] - origin  # (1, P, 2)
-        t = np.clip((ap * ab[:, None, :]).sum(axis=2) / ab2[:, None], 0.0, 1.0)  # (C, P)
-        d = np.linalg.norm(ap - t[..., None] * ab[:, None, :], axis=2)
-        hit |= (d < radius).any(axis=1)
+        apx, apy = pts[None, k : k + 1024, 0] - origin[0], pts[None, k : k + 1024, 1] - origin[1]  # (1, P)
+        t = np.clip((apx * abx + apy * aby) / ab2, 0.0, 1.0)  # (C, P)
+        ex, ey = apx - t * abx, apy - t * aby
+        hit |= (ex * ex + ey * ey < radius * radius).any(axis=1)
     return hit.reshape(centres.shape[:2])
 
 

@@ -292,7 +292,8 @@ class CommandGate:
     def _remember_still(self, t: float, points: np.ndarray, robot: RobotState) -> None:
         cfg = self.config
         centre = np.array([robot.x, robot.y])
-        d2 = np.sum((points - centre) ** 2, axis=1)
+        dx, dy = points[:, 0] - centre[0], points[:, 1] - centre[1]
+        d2 = dx * dx + dy * dy  # by columns: a row-wise sum of (N, 2) costs 10x
         v = math.hypot(cfg.vx_max, cfg.vy_max)  # the reach at the speed limits, for a robot that moves on
         near_m = cfg.point_radius_m + v * (cfg.reaction_s + cfg.memory_s) + v * v / (2 * cfg.brake_decel_mps2)
         close = d2 <= near_m * near_m

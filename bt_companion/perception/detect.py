@@ -141,12 +141,18 @@ def grid_cells(xy: np.ndarray, cell_m: float) -> np.ndarray:
     if xy.shape[0] == 0:
         return np.zeros((0, 2))
     idx = np.floor(xy / cell_m).astype(np.int64)
-    lo = idx.min(axis=0)
+    lo = _column_min(idx)
     idx -= lo
     span = int(idx[:, 1].max()) + 1
     keys = np.unique(idx[:, 0] * span + idx[:, 1])  # 1-D keys: far cheaper than unique(axis=0)
     cells = np.stack([keys // span, keys % span], axis=1) + lo
     return (cells + 0.5) * cell_m
+
+
+def _column_min(a: np.ndarray) -> np.ndarray:
+    """``a.min(axis=0)`` of an (N, k) array, a column at a time: numpy's axis-0 reduction of a
+    row-major array strides through memory and costs ~0.25 ms for 3,000 points, 6x this."""
+    return np.array([a[:, j].min() for j in range(a.shape[1])], dtype=a.dtype)
 
 
 def _dilate3(mask: np.ndarray) -> np.ndarray:
@@ -276,8 +282,8 @@ class ClassicalDetector:
         z = pts[:, 2]
         top = np.maximum.reduceat(z[bounds[1]:], starts - bounds[1])
         bottom = np.minimum.reduceat(z[bounds[1]:], starts - bounds[1])
-        rel = pts[bounds[1]:, :2] - sensor_xy
-        near = np.sqrt(np.minimum.reduceat((rel * rel).sum(axis=1), starts - bounds[1]))
+        rx, ry = pts[bounds[1]:, 0] - sensor_xy[0], pts[bounds[1]:, 1] - sensor_xy[1]
+        near = np.sqrt(np.minimum.reduceat(rx * rx + ry * ry, starts - bounds[1]))
         visible_top = sensor_z_m + near * math.tan(math.radians(cfg.fov_up_deg))
         ok = (
             (counts >= cfg.min_points)
@@ -316,7 +322,7 @@ class ClassicalDetector:
         pts = pts[keep].astype(np.float64)
         if cfg.voxel_m > 0 and pts.shape[0]:
             v = np.floor(pts / cfg.voxel_m).astype(np.int64)
-            v -= v.min(axis=0)
+            v -= _column_min(v)
             key = (v[:, 0] * (v[:, 1].max() + 1) + v[:, 1]) * (v[:, 2].max() + 1) + v[:, 2]
             o = np.argsort(key)  # unstable is fine: any point of a voxel may stand for it
             ks = key[o]
@@ -339,9 +345,9 @@ class ClassicalDetector:
         """
         cfg = self.config
         idx = np.floor(pts[:, :2] / cfg.cell_m).astype(np.int64)
-        origin = idx.min(axis=0)
+        origin = _column_min(idx)
         idx -= origin
-        shape = tuple(int(v) + 1 for v in idx.max(axis=0))
+        shape = (int(idx[:, 0].max()) + 1, int(idx[:, 1].max()) + 1)
         occupied = np.zeros(shape, dtype=bool)
         occupied[idx[:, 0], idx[:, 1]] = True
         grid = occupied.copy()
