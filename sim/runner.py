@@ -46,6 +46,12 @@ generator), which no part of the project uses but a plugin skill might, are seed
 for the episode (:func:`episode_globals`), and they and torch's intra-op thread count are put
 back as the caller had them afterwards, so neither the caller nor the next episode sees a change.
 
+Observers (``observers=``, :class:`EpisodeObserver`) watch an episode from outside the tree, as
+a recorder on the robot would: every frame the tree (or the gate's monitor) reads, every
+command that reaches the base, and, through ``attach``, the simulation's sensor samples and the
+runtime's post-tick hooks. ``sim --bag`` records a rosbag2 this way (``sim/bag_recorder.py``).
+They only watch: an episode with observers is the same episode without them.
+
 A scenario in which nobody is ever a companion member (no ``group: companion`` and no
 ``joins: companion`` event) is an error: there would be nothing to score.
 """
@@ -59,10 +65,10 @@ import json
 import math
 import random
 import time
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
-from typing import Any, ParamSpec, TypeVar
+from typing import Any, ParamSpec, Protocol, TypeVar
 
 import numpy as np
 import py_trees
@@ -73,7 +79,8 @@ from bt_companion.control.gate import gate_io
 from bt_companion.decisions import KINDS, DecisionLog
 from bt_companion.decisions import SERVICE_KEY as DECISIONS_KEY
 from bt_companion.errors import UserError
-from bt_companion.model import Goal, Group, Track
+from bt_companion.io import SensorFrame
+from bt_companion.model import Goal, Group, Track, VelocityCommand
 from bt_companion.reasoning.service import chain_filters
 from bt_companion.sim.faults import FaultPlan, load_faults
 from bt_companion.sim.lidar import LidarConfig
@@ -120,6 +127,48 @@ def map_to_truth(ids: frozenset[int], tracks: tuple[Track, ...] | None, sim: Sim
     matched = assign_tracks(wanted, sim)
     return frozenset({-(i + 1) for i in ids if i not in by_id}
                      | {matched.get(tr.id, -(tr.id + 1)) for tr in wanted})
+
+
+class EpisodeObserver(Protocol):
+    """Watches an episode (see the module docstring); ``close`` comes last, however the episode ended."""
+
+    def attach(self, sim: Simulation, runtime: Runtime) -> None:
+        """Before the first tick: add sensor-sample listeners or post-tick hooks."""
+        ...
+
+    def on_read(self, frame: SensorFrame) -> None:
+        """A frame the tree or the gate's monitor read (sim time ``frame.t``)."""
+        ...
+
+    def on_command(self, t: float, cmd: VelocityCommand) -> None:
+        """A command that reached the base at sim time ``t`` (what the gate let through)."""
+        ...
+
+    def close(self, result: dict[str, Any] | None) -> None:
+        """The episode's result, or None when it raised."""
+        ...
+
+
+class ObservedIO:
+    """SimIO with its reads and commands shown to observers; below the gate, so they see what the base sees."""
+
+    def __init__(self, io: SimIO, observers: Sequence[EpisodeObserver]) -> None:
+        self.io = io
+        self.observers = tuple(observers)
+
+    def read(self) -> SensorFrame:
+        frame = self.io.read()
+        for observer in self.observers:
+            observer.on_read(frame)
+        return frame
+
+    def command(self, cmd: VelocityCommand) -> None:
+        self.io.command(cmd)
+        for observer in self.observers:
+            observer.on_command(self.io.sim.t, cmd)
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.io, name)
 
 
 class SimTruth:
@@ -244,12 +293,13 @@ def run_episode(
     gate: bool = True,
     decisions: str | Path | DecisionLog | None = None,
     reasoner_filter: Any = None,
+    observers: Sequence[EpisodeObserver] = (),
 ) -> dict[str, Any]:
     """Run one episode and return the metrics as a JSON-ready dict.
 
     ``duration_s`` (default: the scenario's) shortens a run, for tests; ``registry`` (default:
-    the installed entry points) lets tests add their own skills; ``faults`` and ``gate``: see
-    the module docstring.
+    the installed entry points) lets tests add their own skills; ``faults``, ``gate`` and
+    ``observers``: see the module docstring.
     """
     if perception not in PERCEPTION_MODES:
         raise UserError(f"--perception must be one of {', '.join(PERCEPTION_MODES)}, got '{perception}'")
@@ -268,13 +318,14 @@ def run_episode(
         log = DecisionLog(log_path)
     sim = Simulation(sc, seed, cfg, faults=plan)
     recorder = None
+    closed = not observers
     try:
         if record_dir is not None:
             from bt_companion.sim.recorder import Recorder
 
             recorder = Recorder(sim, Path(record_dir))
         clock = SimClock(sim)
-        io: Any = SimIO(sim)
+        io: Any = SimIO(sim) if not observers else ObservedIO(SimIO(sim), observers)
         gated = gate_io(io, config, clock, history=GATE_HISTORY) if gate else None
         if gated is not None:
             io = gated
@@ -315,6 +366,8 @@ def run_episode(
         runtime.post_tick.append(after_tick)
         if recorder is not None:
             runtime.post_tick.append(recorder.note_tree)  # what the tree believes, for the video
+        for observer in observers:
+            observer.attach(sim, runtime)
         wall0 = time.perf_counter()
         stats = runtime.run(duration_s=sc.duration_s if duration_s is None else duration_s)
         wall = time.perf_counter() - wall0
@@ -350,8 +403,14 @@ def run_episode(
         })
         if recorder is not None:
             result["record_dir"] = str(recorder.write(result))
+        closed = True  # each observer is closed once: here with the result, else below
+        for observer in observers:
+            observer.close(result)
         return result
     finally:
+        if not closed:
+            for observer in observers:
+                observer.close(None)
         log.close()
         if sim.faults is not None:
             sim.faults.close()  # let go of reasoner calls a hang fault holds: no thread outlives the episode

@@ -249,3 +249,76 @@ def test_nan_and_1e9_never_reach_the_wire_through_the_node_io():
     # a value the converter refuses is published as zero, never as it came
     ros_io.command(VelocityCommand(math.nan, 0.0, 0.0))
     assert node.pub.sent[-1].linear.x == 0.0
+
+
+def _layout_cloud(points: np.ndarray, *, order: str, big: bool, wide: str, pad: int, rows: int):
+    """A cloud of ``points`` in an arbitrary layout: fields in ``order`` with an intensity between,
+    ``wide`` the FLOAT64 fields, ``pad`` junk bytes after each row of an organised cloud."""
+    from types import SimpleNamespace
+
+    end = ">" if big else "<"
+    offsets, cursor, formats = {}, 0, {}
+    for name in order:
+        size = 8 if name in wide else 4
+        offsets[name], formats[name], cursor = cursor, f"{end}f{size}", cursor + size
+        if name == order[0]:
+            cursor += 4  # an intensity field between the first and the second
+    step = cursor + 2  # and two bytes of something at the end of each point
+    cols = len(points) // rows
+    data = bytearray(b"\xab" * (rows * (cols * step + pad)))
+    for k, p in enumerate(points):
+        r, c = divmod(k, cols)
+        base = r * (cols * step + pad) + c * step
+        for name, value in zip("xyz", p, strict=True):
+            raw = np.array(value, dtype=formats[name]).tobytes()
+            data[base + offsets[name]:base + offsets[name] + len(raw)] = raw
+    fields = [SimpleNamespace(name=n, offset=offsets[n], datatype=8 if n in wide else 7, count=1) for n in order]
+    return SimpleNamespace(height=rows, width=cols, fields=fields, is_bigendian=big, point_step=step,
+                           row_step=cols * step + pad, data=bytes(data), is_dense=False)
+
+
+@pytest.mark.parametrize("order", ["xyz", "zyx", "yxz"])
+@pytest.mark.parametrize("big", [False, True])
+@pytest.mark.parametrize("wide", ["", "xyz", "y"])
+@pytest.mark.parametrize(("pad", "rows"), [(0, 1), (6, 3)])
+def test_every_layout_reads_the_same_points(order, big, wide, pad, rows):
+    """Any field order, byte order, FLOAT32/64 mix and row padding: the points as written, non-finite dropped."""
+    rng = np.random.default_rng(len(order) + 7 * big + 13 * len(wide) + pad)
+    pts = rng.uniform(-30, 30, (12, 3)).astype(np.float32)
+    pts[4, 1] = np.nan
+    pts[9, 2] = -np.inf
+    out = pointcloud2_to_xyz(_layout_cloud(pts, order=order, big=big, wide=wide, pad=pad, rows=rows))
+    keep = np.isfinite(pts).all(axis=1)
+    assert out.dtype == np.float32 and out.flags.c_contiguous and out.shape == (int(keep.sum()), 3)
+    np.testing.assert_array_equal(out, pts[keep])
+
+
+def test_the_sim_layout_fast_path_matches_and_owns_its_data():
+    """x, y, z only (the bridge's clouds): same points, in either byte order and width, never a view of the message."""
+    from types import SimpleNamespace
+
+    pts = np.arange(30, dtype=np.float32).reshape(10, 3) - 7.5
+    for dtype, big in (("<f4", False), (">f4", True), ("<f8", False), (">f8", True)):
+        raw = bytearray(pts.astype(dtype).tobytes())
+        size = np.dtype(dtype).itemsize
+        fields = [SimpleNamespace(name=n, offset=size * i, datatype=7 if size == 4 else 8, count=1)
+                  for i, n in enumerate("xyz")]
+        msg = SimpleNamespace(height=1, width=10, fields=fields, is_bigendian=big, point_step=3 * size,
+                              row_step=30 * size, data=raw, is_dense=True)
+        out = pointcloud2_to_xyz(msg)
+        np.testing.assert_array_equal(out, pts)
+        raw[:] = b"\x00" * len(raw)  # the driver reuses its buffer: what was read must not change
+        np.testing.assert_array_equal(out, pts)
+
+
+def test_float64_beyond_float32_is_dropped_quietly_and_data_must_be_bytes(recwarn):
+    from types import SimpleNamespace
+
+    fields = [SimpleNamespace(name=n, offset=8 * i, datatype=8, count=1) for i, n in enumerate("xyz")]
+    msg = SimpleNamespace(height=1, width=2, fields=fields, is_bigendian=False, point_step=24, row_step=48,
+                          data=np.array([[1e300, 0, 0], [1.0, 2.0, 3.0]], dtype="<f8").tobytes(), is_dense=True)
+    np.testing.assert_array_equal(pointcloud2_to_xyz(msg), [[1.0, 2.0, 3.0]])
+    assert not [w for w in recwarn if "overflow" in str(w.message)]
+    msg.data = [0] * 48
+    with pytest.raises(MessageError, match=r"PointCloud2.data: not a byte buffer \(list"):
+        pointcloud2_to_xyz(msg)

@@ -7,6 +7,7 @@ field and value; the node logs it (throttled) and drops the message.
 
 from __future__ import annotations
 
+import contextlib
 import math
 from typing import Any
 
@@ -38,6 +39,8 @@ def stamp_to_seconds(stamp: Any) -> float:
 
 def _uint32(value: Any, where: str) -> int:
     """A uint32 field as an int; MessageError (naming ``where``) for anything else."""
+    if type(value) is int and 0 <= value <= _UINT32_MAX:  # what every real message carries: no conversion
+        return value
     try:
         n = int(value)
     except (TypeError, ValueError, OverflowError) as exc:
@@ -54,6 +57,14 @@ def pointcloud2_to_xyz(msg: Any, max_points: int = 2_000_000) -> np.ndarray:
     endianness), so clouds with intensity, ring or time fields work unchanged. Organised
     clouds (``height`` > 1) are read row by row at ``row_step``, so padding at the end of a
     row is skipped rather than read as points.
+
+    Why it is written this way: a 20k-point cloud arrives 10 times a second on the sensor
+    thread. Every header field is checked first (plain integers, microseconds); then the
+    buffer is viewed in place and copied out once: the (N, 3) view cast with ``astype`` when
+    the points are x, y, z and nothing else, else one strided copy per field (byte order and
+    FLOAT64 converted in the same pass either way). An all-finite cloud, the usual one, costs
+    one ``isfinite`` pass and no boolean indexing. ``benchmarks/bench_ros_convert.py`` holds
+    it to at most 2x a bare numpy structured view of the same buffer, which checks nothing.
     """
     fields = {f.name: f for f in msg.fields}
     for name in ("x", "y", "z"):
@@ -74,25 +85,48 @@ def pointcloud2_to_xyz(msg: Any, max_points: int = 2_000_000) -> np.ndarray:
     row_step = _uint32(msg.row_step, "PointCloud2.row_step")
     if row_step < width * step:
         raise MessageError(f"PointCloud2.row_step: {row_step} is less than width * point_step = {width * step}")
-    data = memoryview(msg.data).cast("B") if not isinstance(msg.data, (bytes, bytearray)) else msg.data
+    try:  # bytes (rosbags, a test), array.array (rclpy), a numpy uint8 array: any buffer, never copied
+        data = np.frombuffer(msg.data, dtype=np.uint8)
+    except (TypeError, ValueError) as exc:
+        raise MessageError(f"PointCloud2.data: not a byte buffer ({type(msg.data).__name__}: {exc})") from None
     need = (height - 1) * row_step + width * step  # the last row need not carry its padding
     if len(data) < need:
         raise MessageError(f"PointCloud2.data: {len(data)} bytes, need {need} for {n} points of {step} bytes")
-    # rows may be padded (row_step > width * point_step): view each row's points, skip the padding
-    rows = np.lib.stride_tricks.as_strided(np.frombuffer(data, dtype=np.uint8, count=need),
-                                           shape=(height, width * step), strides=(row_step, 1), writeable=False)
-    raw = rows.reshape(n, step)
     endian = ">" if msg.is_bigendian else "<"
-    out = np.empty((n, 3), dtype=np.float32)
-    for i, name in enumerate(("x", "y", "z")):
+    layout = []
+    for name in ("x", "y", "z"):
         f = fields[name]
         size = 4 if f.datatype == _FLOAT32 else 8
         offset = _uint32(f.offset, f"PointCloud2.fields['{name}'].offset")
         if offset + size > step:
             raise MessageError(f"PointCloud2.fields['{name}'].offset: {offset} + {size} exceeds point_step {step}")
-        dtype = np.dtype(f"{endian}f{size}")
-        out[:, i] = raw[:, offset:offset + size].copy().view(dtype).ravel()
-    return out[np.isfinite(out).all(axis=1)]
+        layout.append((offset, size))
+    (ox, sx), (oy, sy), (oz, sz) = layout
+    # every view below lies inside data[:need]: offset + size <= step, rows at row_step, checked above
+    wide = 8 in (sx, sy, sz)
+    if step == 3 * sx and sx == sy == sz and (ox, oy, oz) == (0, sx, 2 * sx):
+        # x, y, z and nothing else (the simulator's clouds): the buffer is the (N, 3) array already
+        view = np.ndarray((height, width, 3), dtype=f"{endian}f{sx}", buffer=data, strides=(row_step, step, sx))
+        if not wide:
+            return _finite_rows(view.astype(np.float32).reshape(n, 3))
+        with np.errstate(over="ignore", invalid="ignore"):  # FLOAT64 beyond float32: inf, dropped below
+            return _finite_rows(view.astype(np.float32).reshape(n, 3))
+    # other fields between the points (intensity, ring, time): one copy per field along the points
+    # (a copy of the (N, 3) strided view would loop over 3 values at a time, 5x slower)
+    out = np.empty((height, width, 3), dtype=np.float32)
+    with np.errstate(over="ignore", invalid="ignore") if wide else contextlib.nullcontext():
+        for i, (offset, size) in enumerate(layout):
+            out[:, :, i] = np.ndarray((height, width), dtype=f"{endian}f{size}", buffer=data, offset=offset,
+                                      strides=(row_step, step))
+    return _finite_rows(out.reshape(n, 3))
+
+
+def _finite_rows(out: np.ndarray) -> np.ndarray:
+    """The rows of ``out`` whose x, y and z are finite; one pass, no copy, when all are (the usual cloud)."""
+    finite = np.isfinite(out)
+    if finite.all():
+        return out
+    return out[finite.all(axis=1)]
 
 
 def odometry_to_state(msg: Any) -> RobotState:
@@ -150,3 +184,22 @@ def command_to_twist(cmd: VelocityCommand, twist_type: Any) -> Any:
     twist.linear.y = float(cmd.vy)
     twist.angular.z = float(cmd.wz)
     return twist
+
+
+def twist_to_command(msg: Any) -> VelocityCommand:
+    """The body-frame command of a geometry_msgs/Twist or TwistStamped; MessageError for a non-finite value.
+
+    What a base (the simulator's bridge) does with what arrives on ``cmd_vel``. Values beyond
+    the base's limits are not refused here: the base clips them and counts them, as a real
+    driver would; a NaN has no meaning to clip, so it is an error (the base then stops).
+    """
+    twist = msg.twist if hasattr(msg, "twist") else msg  # TwistStamped carries the Twist in .twist
+    try:
+        values = {"linear.x": float(twist.linear.x), "linear.y": float(twist.linear.y),
+                  "angular.z": float(twist.angular.z)}
+    except (TypeError, ValueError, AttributeError) as exc:
+        raise MessageError(f"Twist: not a twist ({type(exc).__name__}: {exc})") from None
+    for name, value in values.items():
+        if not math.isfinite(value):
+            raise MessageError(f"Twist.{name}: {value} is not finite")
+    return VelocityCommand(values["linear.x"], values["linear.y"], values["angular.z"])
