@@ -1,12 +1,14 @@
 """``bt-companion sim``: run one simulated episode of a tree on a scenario and print its metrics.
 
 ``bt-companion sim --scenario NAME|FILE --tree FILE --seed N [--perception lidar|oracle]
-[--json] [--record DIR] [--faults FILE]`` (issue 3, docs/ARCHITECTURE.md "Metrics"). With ``--json`` the output
-is one JSON object with the contract's keys; without it the same values, one per line. ``--faults``
-injects the faults of a ``bt_companion.faults/1`` file (``bt-companion faults --list``).
+[--json] [--record DIR] [--faults FILE] [--watch]`` (issue 3, docs/ARCHITECTURE.md "Metrics").
+With ``--json`` the output is one JSON object with the contract's keys; without it the same
+values, one per line. ``--faults`` injects the faults of a ``bt_companion.faults/1`` file
+(``bt-companion faults --list``). ``--watch`` redraws the tree's status (``tree/watch.py``) on
+stderr once a second of sim time.
 
 ``--bag DIR`` also records the episode as a rosbag2 (``sim/bag_recorder.py``: points, odom,
-cmd_vel, /tf, /tf_static), which ``bt-companion replay DIR`` runs a tree on offline.
+cmd_vel, /tf, /tf_static, /diagnostics, /markers), which ``bt-companion replay DIR`` runs a tree on offline.
 
 ``--ros`` runs the simulator alone, as a separate process on the ROS graph
 (``sim/ros_bridge.py``): it publishes ``/clock``, the LiDAR (``points``) and ``odom``, obeys
@@ -19,7 +21,9 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import sys
 from pathlib import Path
+from typing import Any
 
 from bt_companion.config import load_run_config
 from bt_companion.errors import UserError
@@ -47,6 +51,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="write the decision log here (default: DIR/decisions.jsonl with --record)")
     parser.add_argument("--faults", metavar="FILE",
                         help="inject the faults of a bt_companion.faults/1 file (bt-companion faults --list)")
+    parser.add_argument("--watch", action="store_true",
+                        help="redraw the tree's status (nodes, statuses, blackboard) on stderr once a second "
+                             "of sim time")
     parser.add_argument("--bag", metavar="DIR",
                         help="also record the episode as a rosbag2 (MCAP) in DIR, a new directory "
                              "(bt-companion replay DIR runs a tree on it)")
@@ -74,7 +81,8 @@ def _check(args: argparse.Namespace) -> str:
         if args.tree:
             raise UserError("--ros: the tree runs in the ROS node that drives the robot (companion --ros-args "
                             "-p tree:=...), not here: leave out --tree")
-        for flag, value in (("--faults", args.faults), ("--decisions", args.decisions), ("--config", args.config)):
+        for flag, value in (("--faults", args.faults), ("--decisions", args.decisions), ("--config", args.config),
+                            ("--watch", args.watch)):
             if value:
                 raise UserError(f"--ros: {flag} belongs to the node that runs the tree, not to the simulator")
         if not (math.isfinite(args.rate) and 0.01 <= args.rate <= 100):
@@ -90,6 +98,27 @@ def _check(args: argparse.Namespace) -> str:
     return perception
 
 
+class _Watch:
+    """``--watch`` as an episode observer: the terminal watch among the runtime's post-tick hooks."""
+
+    def __init__(self, stream: Any) -> None:
+        from bt_companion.tree.watch import TerminalWatch
+
+        self.watch = TerminalWatch(stream, period_s=1.0)
+
+    def attach(self, sim: Any, runtime: Any) -> None:
+        runtime.post_tick.append(self.watch)
+
+    def on_read(self, frame: Any) -> None:
+        pass
+
+    def on_command(self, t: float, cmd: Any) -> None:
+        pass
+
+    def close(self, result: Any) -> None:
+        pass
+
+
 def run(args: argparse.Namespace) -> int:
     from bt_companion.commands import available_cpus
     from bt_companion.sim.faults import load_faults
@@ -100,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
         from bt_companion.sim.bag_recorder import check_new
 
         check_new(Path(args.bag))  # before the simulator loads: the bag goes into a new directory
-    # the episode has the machine: Bullet casts on up to 2 threads (sim/lidar.py LidarConfig.threads)
+    # the episode has the machine: with the bullet caster, rays go out on up to 2 threads (LidarConfig.threads)
     lidar = LidarConfig(points=args.lidar_points, threads=min(2, available_cpus()))
     if args.ros:
         from bt_companion.sim.ros_bridge import run_bridge
@@ -111,7 +140,7 @@ def run(args: argparse.Namespace) -> int:
         from bt_companion.sim.runner import run_episode
 
         faults = load_faults(args.faults) if args.faults else None  # checked before anything runs
-        observers = []
+        observers: list[Any] = [_Watch(sys.stderr)] if args.watch else []
         if args.bag:
             from bt_companion.sim.bag_recorder import EpisodeBag
 
