@@ -261,3 +261,15 @@ def test_watch_clears_the_screen_on_a_terminal_and_gives_up_on_a_dead_stream(wri
     assert sum("tree watch stopped" in r.getMessage() for r in caplog.records) == 1  # said once
     with pytest.raises(ValueError, match="period_s"):
         TerminalWatch(io.StringIO(), period_s=float("nan"))
+
+
+def test_sim_watch_draws_the_tree_on_stderr_and_keeps_stdout_for_the_metrics(capsys):
+    from bt_companion.cli import main
+
+    assert main(["sim", "--scenario", "s1_baseline", "--tree", "companion", "--duration-s", "2.05", "--watch",
+                 "--json"]) == 0
+    out, err = capsys.readouterr()
+    assert json.loads(out)["duration_s"] > 0  # stdout is the one JSON object
+    drawings = [block for block in err.split("\n") if block.startswith("Companion  t=")]
+    assert len(drawings) == 3  # t = 0, 1, 2 s of sim time
+    assert "--> TrackWithMPPICBF" in err and "/group:" in err
