@@ -47,19 +47,31 @@ class Runtime:
 
     def __init__(self, *, tree: LoadedTree | Behaviour, context: Context, rate_hz: float = 10.0,
                  timer: Callable[[], float] = time.perf_counter) -> None:
-        if not (math.isfinite(rate_hz) and rate_hz > 0):
-            raise ConfigError(f"rate_hz must be a positive number, got {rate_hz}")
         self.root: Behaviour = tree.root if isinstance(tree, LoadedTree) else tree
         self.tree = tree if isinstance(tree, LoadedTree) else None
         self.context = context
-        self.rate_hz = float(rate_hz)
-        self.period_s = 1.0 / self.rate_hz
+        self.set_rate(rate_hz)
         self._timer = timer
         self._durations: list[float] = []
         self._overruns = 0
         self._is_setup = False
         self._is_shut_down = False
         self.post_tick: list[Callable[[Runtime], None]] = []
+
+    def set_rate(self, rate_hz: float) -> None:
+        """Tick at ``rate_hz`` from the next tick on (the ROS node's ``rate_hz`` set at run time).
+
+        ``run`` counts ticks afresh from the tick during which the rate changed, so the new
+        period neither bursts (catching up on the old schedule) nor drifts.
+        """
+        try:
+            rate = float(rate_hz)
+        except (TypeError, ValueError):
+            rate = math.nan
+        if not (math.isfinite(rate) and rate > 0):
+            raise ConfigError(f"rate_hz must be a positive number, got {rate_hz}")
+        self.rate_hz = rate
+        self.period_s = 1.0 / self.rate_hz
 
     # -- lifecycle ---------------------------------------------------------------------
     def setup(self) -> None:
@@ -95,6 +107,7 @@ class Runtime:
             t_start = t_base
             k = 0
             ticks = 0
+            period = self.period_s
             while True:
                 if stop is not None and stop():
                     break
@@ -104,8 +117,10 @@ class Runtime:
                     break
                 self.tick_once()
                 ticks += 1
+                if self.period_s != period:  # set_rate during this tick: the new period counts from its due time
+                    t_base, k, period = t_base + k * period, 0, self.period_s
                 k += 1
-                t_next = t_base + k * self.period_s
+                t_next = t_base + k * period
                 now = clock.now()
                 if now > t_next:  # fell behind: do not try to catch up with a burst of ticks
                     t_base, k = now, 0
