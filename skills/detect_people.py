@@ -8,6 +8,7 @@ import numpy as np
 import py_trees
 from py_trees.ports import PortInformation
 
+from bt_companion.arrays import finite_rows_mask
 from bt_companion.io import SensorFrame
 from bt_companion.perception.detect import WALL_SUPPORT_MARGIN_M, DetectorConfig
 from bt_companion.perception.factory import DETECTORS, make_detector
@@ -76,7 +77,7 @@ class DetectPeople(Skill):
                                    dtype=float).reshape(-1, 2)
             tracks = self._hold(frame.tracks, frame.t)
             dropped = len(frame.tracks) - len(tracks)
-            self._publish(tracks, obstacles[np.isfinite(obstacles).all(axis=1)])
+            self._publish(tracks, obstacles[finite_rows_mask(obstacles)])
             broken = (f" ({self._hold.held} non-finite held on their last estimate)" if self._hold.held else "") + (
                 f" ({dropped} non-finite dropped)" if dropped else "")
             self.feedback_message = f"oracle: {len(tracks)} tracks{broken}"

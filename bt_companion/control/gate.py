@@ -56,6 +56,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
+from bt_companion.arrays import finite_rows_mask
 from bt_companion.clock import Clock
 from bt_companion.decisions import DecisionLog, NullDecisionLog
 from bt_companion.errors import ConfigError, did_you_mean
@@ -281,7 +282,7 @@ class CommandGate:
         if frame.obstacles is not None:
             obs = np.asarray(frame.obstacles, dtype=float)
             if obs.ndim == 2 and obs.shape[1] >= 2 and len(obs):
-                self._remember_still(t, obs[:, :2][np.isfinite(obs[:, :2]).all(axis=1)], frame.robot)
+                self._remember_still(t, obs[:, :2][finite_rows_mask(obs, 2)], frame.robot)
         tracks = self._track_hold(frame.tracks, t) if frame.tracks else ()
         if tracks:
             rows = np.array([[tr.x, tr.y, tr.vx, tr.vy] for tr in tracks], dtype=float).reshape(-1, 4)
@@ -330,7 +331,7 @@ class CommandGate:
         if pts.ndim != 2 or pts.shape[1] < 3 or not len(pts):
             return np.zeros((0, 2))
         z = pts[:, 2] + frame.extrinsic.z
-        keep = np.isfinite(pts[:, :3]).all(axis=1) & (z >= self.config.point_min_z_m) & (z <= self.config.point_max_z_m)
+        keep = finite_rows_mask(pts, 3) & (z >= self.config.point_min_z_m) & (z <= self.config.point_max_z_m)
         pts = pts[keep]
         sensor = sensor_pose_in_odom(frame.robot, frame.extrinsic)
         c, s = math.cos(sensor.yaw), math.sin(sensor.yaw)

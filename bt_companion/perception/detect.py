@@ -49,6 +49,7 @@ import numpy as np
 from scipy import ndimage
 from scipy.spatial import cKDTree
 
+from bt_companion.arrays import column_min, finite_rows_mask
 from bt_companion.model import Pose2D
 from bt_companion.perception.types import Detection, DetectionResult
 from bt_companion.settings import check_settings, setting
@@ -112,7 +113,7 @@ def finite_rows(points: np.ndarray) -> np.ndarray:
     pts = np.asarray(points)
     if pts.size == 0:
         return np.zeros((0, 3), dtype=np.float32)
-    return pts[np.isfinite(pts[:, :3]).all(axis=1), :3]
+    return pts[finite_rows_mask(pts, 3), :3]
 
 
 def fit_ground_plane(points: np.ndarray, band_m: float = 0.3, iterations: int = 3) -> np.ndarray | None:
@@ -141,18 +142,12 @@ def grid_cells(xy: np.ndarray, cell_m: float) -> np.ndarray:
     if xy.shape[0] == 0:
         return np.zeros((0, 2))
     idx = np.floor(xy / cell_m).astype(np.int64)
-    lo = _column_min(idx)
+    lo = column_min(idx)
     idx -= lo
     span = int(idx[:, 1].max()) + 1
     keys = np.unique(idx[:, 0] * span + idx[:, 1])  # 1-D keys: far cheaper than unique(axis=0)
     cells = np.stack([keys // span, keys % span], axis=1) + lo
     return (cells + 0.5) * cell_m
-
-
-def _column_min(a: np.ndarray) -> np.ndarray:
-    """``a.min(axis=0)`` of an (N, k) array, a column at a time: numpy's axis-0 reduction of a
-    row-major array strides through memory and costs ~0.25 ms for 3,000 points, 6x this."""
-    return np.array([a[:, j].min() for j in range(a.shape[1])], dtype=a.dtype)
 
 
 def _dilate3(mask: np.ndarray) -> np.ndarray:
@@ -322,7 +317,7 @@ class ClassicalDetector:
         pts = pts[keep].astype(np.float64)
         if cfg.voxel_m > 0 and pts.shape[0]:
             v = np.floor(pts / cfg.voxel_m).astype(np.int64)
-            v -= _column_min(v)
+            v -= column_min(v)
             key = (v[:, 0] * (v[:, 1].max() + 1) + v[:, 1]) * (v[:, 2].max() + 1) + v[:, 2]
             o = np.argsort(key)  # unstable is fine: any point of a voxel may stand for it
             ks = key[o]
@@ -345,7 +340,7 @@ class ClassicalDetector:
         """
         cfg = self.config
         idx = np.floor(pts[:, :2] / cfg.cell_m).astype(np.int64)
-        origin = _column_min(idx)
+        origin = column_min(idx)
         idx -= origin
         shape = (int(idx[:, 0].max()) + 1, int(idx[:, 1].max()) + 1)
         occupied = np.zeros(shape, dtype=bool)

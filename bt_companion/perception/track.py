@@ -38,6 +38,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
+from bt_companion.arrays import finite_rows_mask
 from bt_companion.model import Track
 from bt_companion.settings import check_settings, setting
 
@@ -188,7 +189,7 @@ class PeopleTracker:
         """
         cfg = self.config
         z = np.asarray(detections, dtype=float).reshape(-1, 2)
-        z = z[np.isfinite(z).all(axis=1)]
+        z = z[finite_rows_mask(z)]
         if self._t is not None and t < self._t:
             raise ValueError(f"scan time {t:.3f} s is older than the previous scan {self._t:.3f} s")
         self._t = t
