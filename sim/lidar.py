@@ -158,15 +158,17 @@ class Lidar:
         ca = ca_s * cy - sa_s * sy  # world-frame azimuth
         sa = sa_s * cy + ca_s * sy
 
-        # horizontal reach of each ray: full range, or where it meets the ground
+        # horizontal reach of each ray: full range, or where it meets the ground (a ray that does not
+        # point down gets a negative or infinite "ground range", which `down` leaves out)
         reach = cfg.range_max_m * ce
         down = se < 0
-        ground_h = np.full(n, np.inf)
-        ground_h[down] = z * ce[down] / -se[down]
+        with np.errstate(divide="ignore"):
+            ground_slant = z / -se
+        ground_h = ground_slant * ce
         hits_ground = down & (ground_h <= reach)
         reach = np.where(hits_ground, ground_h * (1.0 - 1e-5), reach)
 
-        slant = np.where(hits_ground, z / np.where(down, -se, 1.0), np.inf)
+        slant = np.where(hits_ground, ground_slant, np.inf)
         body = np.full(n, -1, dtype=int)
         if cfg.caster == "analytic":
             _, reach, wall_body, per_body = self._candidates(x, y, z, ca, sa, se / ce, reach, people_xy, off + yaw)
@@ -330,15 +332,18 @@ class Lidar:
         """
         geo = self.world.geometry
         x0, x1, y0, y1 = geo.bounds
+        east, north = ca > 0, sa > 0
+        # the distance to the wall ahead on each axis: |the gap| / |the direction|, +inf along a wall
+        # (a positive gap over +0); the same values as (x1 - x) / ca and (x0 - x) / ca, negation being exact
         with np.errstate(divide="ignore", invalid="ignore"):
-            tx = np.where(ca > 0, (x1 - x) / ca, np.where(ca < 0, (x0 - x) / ca, np.inf))
-            ty = np.where(sa > 0, (y1 - y) / sa, np.where(sa < 0, (y0 - y) / sa, np.inf))
+            tx = np.where(east, x1 - x, x - x0) / np.abs(ca)
+            ty = np.where(north, y1 - y, y - y0) / np.abs(sa)
         t_wall = np.maximum(np.minimum(tx, ty), 0.0)
         at_wall = t_wall < reach
         z_wall = z + t_wall * tan_el
         hits_wall = at_wall & (z_wall <= geo.wall_height_m) & (z_wall >= 0.0)
         walls = self.world.static_bodies[:4]  # World's order: y0, y1, x0, x1 sides
-        side = np.where(tx < ty, np.where(ca > 0, walls[3], walls[2]), np.where(sa > 0, walls[1], walls[0]))
+        side = np.where(tx < ty, np.where(east, walls[3], walls[2]), np.where(north, walls[1], walls[0]))
         wall_body = np.where(hits_wall, side, -1)
         reach = np.where(at_wall, t_wall * (1.0 - 1e-7), reach)  # nothing lies beyond the walls
         cast = np.zeros(len(ca), dtype=bool)
