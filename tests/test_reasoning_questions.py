@@ -349,8 +349,11 @@ def test_a_cell_question_asks_about_the_scene_its_answer_will_arrive_in() -> Non
         CellQuestion(AskConfig(forecast_s=forecast)).step(service, tick, 0, 10.0)
         (scene, space), = reasoner.asked
         assert scene.t == pytest.approx(10.0 + ahead)
+        members = [tr for tr in tick.scene.tracks if tr.id in tick.group.members]
+        gv = np.mean([tr.velocity for tr in members], axis=0)
         for now, later in zip(tick.scene.tracks, scene.tracks, strict=True):
-            assert (later.x, later.y) == pytest.approx((now.x + now.vx * ahead, now.y + now.vy * ahead))
+            v = gv if now.id in tick.group.members else now.velocity  # members keep their formation
+            assert (later.x, later.y) == pytest.approx((now.x + v[0] * ahead, now.y + v[1] * ahead))
             assert later.history[-1, 1] == pytest.approx(later.x)  # the trail leads to where they will be
         assert scene.robot.x == pytest.approx(tick.scene.robot.x + tick.scene.robot.vx * ahead)
         shift = np.array(space.origin) - np.array(tick.space.origin)
@@ -360,9 +363,10 @@ def test_a_cell_question_asks_about_the_scene_its_answer_will_arrive_in() -> Non
 
 
 def test_the_forecast_horizon_is_the_median_of_the_last_latencies_and_none_for_the_geometric_itself() -> None:
+    assert AskConfig().forecast_s == 0.0  # off unless a tree asks for it
     tick = _cell_tick(10.0)
     rc = _safe_cell(tick.space)
-    q = CellQuestion(AskConfig())
+    q = CellQuestion(AskConfig(forecast_s=None))
     reasoner = _RecordingReasoner(cell=rc)
     service = FakeService(reasoner, ScriptedReasoner(cell=rc), ManualClock(10.0), period_s=100.0)
     assert q.forecast_horizon_s() == 0.0  # nothing known yet: the live scene
@@ -374,7 +378,7 @@ def test_the_forecast_horizon_is_the_median_of_the_last_latencies_and_none_for_t
     q.step(service, tick, 0, 10.0)
     assert q.delays[-1] == pytest.approx(0.0)  # the scripted reasoner answers inline, on the same tick
     plain = FakeService(reasoner, reasoner, ManualClock(10.0), period_s=100.0, distinct=False)
-    geometric = CellQuestion(AskConfig())
+    geometric = CellQuestion(AskConfig(forecast_s=None))
     geometric.delays.extend([2.0] * 5)
     geometric.step(plain, tick, 0, 10.0)
     assert reasoner.asked[-1][0].t == 10.0  # the geometric reasoner answers at once: no forecast

@@ -71,9 +71,10 @@ class AskConfig:
     fallback_period_s: float = setting(0.5, "recompute the geometric fallback this often while in force",
                                        minimum=0.0)
     forecast_s: float | None = setting(
-        None, "ask about the scene this far ahead (s), since the answer comes that late: people and the robot "
-              "moved on at their velocities (default: the median latency of the last answers; 0: the scene as "
-              "it is; only questions about a place forecast, and never for the geometric reasoner itself)",
+        0.0, "ask about the scene this far ahead (s), since the answer comes that late: the group walks on "
+             "in formation, everyone else and the robot at their velocities (0, the default: the scene as it "
+             "is; null: the median delay of the last answers; only questions about a place forecast, and "
+             "never for the geometric reasoner itself)",
         minimum=0.0, maximum=10.0)
 
     def __post_init__(self) -> None:
@@ -271,10 +272,15 @@ class Question(ABC, Generic[In, T]):
         return getattr(scene, "t", None)
 
     def forecast_horizon_s(self) -> float:
-        """How far ahead to ask: the configured ``forecast_s``, else the median delay of the last
-        answers from asking to the tick that took them in (0 before the first one: nothing is known
-        about the reasoner's latency yet). Measured at ticks, so that a replay, whose answers come
-        at the recorded ticks, forecasts alike."""
+        """How far ahead to ask: the configured ``forecast_s``; with ``forecast_s: null`` the median
+        delay of the last answers from asking to the tick that took them in (0 before the first one:
+        nothing is known about the reasoner's latency yet), measured at ticks, so that a replay,
+        whose answers come at the recorded ticks, forecasts alike.
+
+        Off by default: with the flash preset on s1-s5 (LiDAR, 20 seeds) it raised the share of
+        ticks a VLM steered in the s2 passage (0.71 -> 0.76, higher in 13 of 20 seeds) and left s3
+        as it was, but s4 lagged in 4 of 20 episodes with it and in none without.
+        """
         if self.config.forecast_s is not None:
             return self.config.forecast_s
         recent = sorted(self.delays)

@@ -259,14 +259,24 @@ class CellQuestion(Question[CellTick, Cell]):
     def forecast(self, tick: CellTick, ahead_s: float) -> CellTick:
         """The scene ``ahead_s`` on, and the grid built there: an answer seconds late is about a
         place the group has walked away from (in a passage, a cell beside the group asked at its
-        entrance is in a wall when the answer comes). Everyone moves on at their velocity, the
-        robot too; the obstacles stay; the grid keeps the live one's parameters and heading."""
+        entrance is in a wall when the answer comes). The members move on together at the group's
+        mean velocity, everyone else and the robot at their own; the obstacles stay; the grid
+        keeps the live one's parameters and heading."""
         scene = tick.scene
-        tracks = tuple(dataclasses.replace(
-            tr, t=tr.t + ahead_s, x=tr.x + tr.vx * ahead_s, y=tr.y + tr.vy * ahead_s,
-            history=np.vstack([tr.history.reshape(-1, 3),
-                               [[tr.t + ahead_s, tr.x + tr.vx * ahead_s, tr.y + tr.vy * ahead_s]]]))
-            for tr in scene.tracks)
+        members = tick.group.members
+        # the members keep their formation (they walk on at the group's mean velocity), so the grid
+        # asked about has the live grid's shape and an answer maps back cell for cell; a member's own
+        # sideways drift is no forecast of the group (a veer is a leave, for the group question)
+        group_v = np.array([tr.velocity for tr in scene.tracks if tr.id in members], dtype=float).reshape(-1, 2)
+        gvx, gvy = (group_v.mean(axis=0) if len(group_v) else np.zeros(2)).tolist()
+
+        def moved(tr: Any) -> Any:
+            vx, vy = (gvx, gvy) if tr.id in members else (tr.vx, tr.vy)
+            x, y = tr.x + vx * ahead_s, tr.y + vy * ahead_s
+            return dataclasses.replace(tr, t=tr.t + ahead_s, x=x, y=y,
+                                       history=np.vstack([tr.history.reshape(-1, 3), [[tr.t + ahead_s, x, y]]]))
+
+        tracks = tuple(moved(tr) for tr in scene.tracks)
         r = scene.robot
         c, s = math.cos(r.yaw), math.sin(r.yaw)  # the robot's velocity is in its body frame
         robot = dataclasses.replace(r, t=r.t + ahead_s, x=r.x + (c * r.vx - s * r.vy) * ahead_s,
