@@ -5,7 +5,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from bt_companion.control.cbf import barrier, cbf_margin, predict_people, shield
@@ -106,7 +106,11 @@ def test_people_are_predicted_from_their_own_time_stamps():
     st.floats(-0.6, 1.6), st.floats(-1.0, 1.0), st.floats(-math.pi, math.pi),
     st.floats(-0.6, 1.6), st.floats(-1.0, 1.0),
 )
+# found by Hypothesis: an edge crossing a circle at a grazing angle, where the outset candidates alone
+# were 1.1e-6 m/s beyond the grid's best (the shield now also tries the points on the circle itself)
+@example(people=[(0.0, 0.89, -0.13304899042220386, 0.0)], v0x=0.0, v0y=0.0, yaw=0.3603109565604432, nx=0.0, ny=0.0)
 def test_shield_is_exact_against_a_brute_force_grid(people, v0x, v0y, yaw, nx, ny):
+    """The shield's command is the nearest safe one: no point of a fine grid is nearer and safe."""
     people0 = np.array([[p[0], p[1]] for p in people])
     people1 = people0 + DT * np.array([[p[2], p[3]] for p in people])
     lo = np.array([max(-0.6, v0x - 0.2), max(-1.0, v0y - 0.2), -1.5])

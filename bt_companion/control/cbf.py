@@ -31,7 +31,7 @@ import numpy as np
 from bt_companion.control.costmap import LocalCostmap
 from bt_companion.model import Track
 
-# Candidates on a circle are placed this hair outside it (relative, then absolute), so a
+# Candidates on a circle are also placed this hair outside it (relative, then absolute), so a
 # command exactly on the boundary (the equality case of the condition) is not lost to rounding.
 CIRCLE_OUTSET_REL = 1e-7
 CIRCLE_OUTSET_ABS = 1e-9
@@ -182,19 +182,21 @@ def shield(
         dd = float(d @ d)
         t = 0.0 if dd <= 0.0 else float(np.clip((u_nom - a) @ d / dd, 0.0, 1.0))
         cands.append((a + t * d)[None, :])
-    # a hair outside each circle so the equality case is not lost to rounding
+    # on each circle, and a hair outside it so the equality case is not lost to rounding where
+    # the exact point comes out a rounding error inside: the exact ones keep the optimum exact
+    # (an edge crossing a circle at a grazing angle moves far along the edge for a hair of radius)
     idx = np.flatnonzero(active_people)
-    rad_out = rho * (1.0 + CIRCLE_OUTSET_REL) + CIRCLE_OUTSET_ABS
-    for i in idx:
-        off = u_nom - centres[i]
-        norm = float(np.linalg.norm(off))
-        direction = off / norm if norm > 1e-12 else -centres[i] / max(float(np.linalg.norm(centres[i])), 1e-12)
-        cands.append(np.stack([centres[i] + rad_out[i] * direction, centres[i] - rad_out[i] * direction]))
-        for a, b in edges:
-            cands.append(_circle_line_points(centres[i], rad_out[i], a, b))
-    for n_, i in enumerate(idx):
-        for j in idx[n_ + 1:]:
-            cands.append(_circle_circle_points(centres[i], rad_out[i], centres[j], rad_out[j]))
+    for radii in (rho, rho * (1.0 + CIRCLE_OUTSET_REL) + CIRCLE_OUTSET_ABS):
+        for i in idx:
+            off = u_nom - centres[i]
+            norm = float(np.linalg.norm(off))
+            direction = off / norm if norm > 1e-12 else -centres[i] / max(float(np.linalg.norm(centres[i])), 1e-12)
+            cands.append(np.stack([centres[i] + radii[i] * direction, centres[i] - radii[i] * direction]))
+            for a, b in edges:
+                cands.append(_circle_line_points(centres[i], radii[i], a, b))
+        for n_, i in enumerate(idx):
+            for j in idx[n_ + 1:]:
+                cands.append(_circle_circle_points(centres[i], radii[i], centres[j], radii[j]))
     u = np.vstack([cc for cc in cands if len(cc)])
     in_box = np.all((u >= lo2 - 1e-12) & (u <= hi2 + 1e-12), axis=1)
     u = np.clip(u[in_box], lo2, hi2)
