@@ -45,6 +45,7 @@ from bt_companion.errors import UserError
 from bt_companion.io import SensorFrame
 from bt_companion.model import RobotState, VelocityCommand
 from bt_companion.ros import messages
+from bt_companion.ros.bag_io import full_name
 from bt_companion.ros.convert import MessageError
 from bt_companion.ros.typestore import typestore
 
@@ -77,11 +78,6 @@ TOPICS: dict[str, tuple[str, Qos]] = {
 }
 
 
-def _full_name(topic: str) -> str:
-    """The name as rosbag2 stores it: relative names resolve in the root namespace."""
-    return topic if topic.startswith("/") else "/" + topic
-
-
 def check_new(path: Path) -> None:
     """UserError unless ``path`` can become a new bag directory (rosbag2 never writes into an old one)."""
     if path.exists():
@@ -110,14 +106,14 @@ class BagWriter:
 
     def add(self, topic: str, msgtype: str, offered: Qos) -> None:
         """Declare ``topic`` (its Jazzy definition and hash from the typestore)."""
-        name = _full_name(topic)
+        name = full_name(topic)
         self._connections[name] = self._writer.add_connection(name, msgtype, typestore=typestore(),
                                                               offered_qos_profiles=[offered])
         self.counts[name] = 0
 
     def write(self, topic: str, t: float, msg: Any) -> None:
         """Write ``msg`` on ``topic`` received at ``t`` seconds (sim time)."""
-        name = _full_name(topic)
+        name = full_name(topic)
         self._writer.write(self._connections[name], messages.to_ns(t), messages.cdr(msg))
         self.counts[name] += 1
 

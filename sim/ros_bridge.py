@@ -53,7 +53,7 @@ import numpy as np
 from bt_companion.errors import UserError
 from bt_companion.model import VelocityCommand
 from bt_companion.ros import convert, messages
-from bt_companion.ros.typestore import deserialize
+from bt_companion.ros.typestore import deserialize, rclpy_class
 from bt_companion.sim.lidar import LidarConfig
 from bt_companion.sim.scenario import load_scenario
 from bt_companion.sim.simulation import SimConfig, Simulation
@@ -82,14 +82,6 @@ def _rclpy() -> Any:
     return rclpy
 
 
-def _message_class(name: str) -> Any:
-    """The rclpy class of ``pkg/msg/Type``, imported by name (packages the PyPI wheels may lack)."""
-    import importlib
-
-    package, _, type_name = name.split("/")
-    return getattr(importlib.import_module(f"{package}.msg"), type_name)
-
-
 class Bridge:
     """The simulation on the ROS graph: publishers, the cmd_vel subscription, and what came in."""
 
@@ -98,7 +90,7 @@ class Bridge:
         from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy, qos_profile_sensor_data
         from sensor_msgs.msg import PointCloud2
 
-        Clock = _message_class("rosgraph_msgs/msg/Clock")  # noqa: N806
+        Clock = rclpy_class("rosgraph_msgs/msg/Clock")  # noqa: N806
 
         self.sim = sim
         self.rclpy = rclpy
@@ -115,7 +107,7 @@ class Bridge:
         self._points = self.node.create_publisher(PointCloud2, "points", qos_profile_sensor_data)
         self._odom = self.node.create_publisher(Odometry, "odom", reliable)
         try:  # part of every ROS install, but not of the PyPI wheels (ros-jazzy-common-interfaces)
-            TFMessage = _message_class(messages.TF_MESSAGE)  # noqa: N806
+            TFMessage = rclpy_class(messages.TF_MESSAGE)  # noqa: N806
         except ImportError:
             TFMessage = None  # noqa: N806
         self._tf = None if TFMessage is None else self.node.create_publisher(

@@ -26,6 +26,15 @@ def msg_type(name: str) -> Any:
     return typestore().types[name]
 
 
+def rclpy_class(name: str) -> Any:
+    """The rclpy message class of ``pkg/msg/Type``, imported by name: only where rclpy runs, and for
+    packages the PyPI wheels may lack (the caller says what to do then)."""
+    import importlib
+
+    package, _, type_name = name.split("/")
+    return getattr(importlib.import_module(f"{package}.msg"), type_name)
+
+
 def serialize(msg: Any, name: str) -> bytes:
     """CDR bytes of ``msg`` (type ``name``), as rclpy and rosbag2 carry them."""
     return bytes(typestore().serialize_cdr(msg, name))
@@ -36,4 +45,4 @@ def deserialize(data: bytes | memoryview, name: str) -> Any:
     return typestore().deserialize_cdr(bytes(data), name)
 
 
-__all__ = ["deserialize", "msg_type", "serialize", "typestore"]
+__all__ = ["deserialize", "msg_type", "rclpy_class", "serialize", "typestore"]

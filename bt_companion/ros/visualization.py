@@ -39,7 +39,6 @@ publishing only topics somebody subscribes to. A bag recorder calls
 from __future__ import annotations
 
 import dataclasses
-import importlib
 import json
 import logging
 import math
@@ -55,7 +54,7 @@ from py_trees.common import Status
 
 from bt_companion.model import Cell, Goal, Group, RobotState, Scene, Track
 from bt_companion.reasoning import render
-from bt_companion.ros.typestore import msg_type, serialize
+from bt_companion.ros.typestore import msg_type, rclpy_class, serialize
 from bt_companion.space import InteractionSpace
 from bt_companion.tree.loader import LoadedTree
 from bt_companion.tree.runtime import Runtime
@@ -676,12 +675,6 @@ def warm_up() -> None:
 
 
 # -- the live node -----------------------------------------------------------------------
-def _rclpy_class(name: str) -> Any:
-    """The rclpy message class of ``pkg/msg/Type`` (imported by name: the node's packages load only here)."""
-    package, _, type_name = name.split("/")
-    return getattr(importlib.import_module(f"{package}.msg"), type_name)
-
-
 def attach_visualization(node: Any, runtime: Any, *, visuals: TreeVisuals | None = None) -> TreeVisuals:
     """Publish the visuals of ``runtime``'s tree from the rclpy ``node``, each topic only while subscribed.
 
@@ -693,7 +686,7 @@ def attach_visualization(node: Any, runtime: Any, *, visuals: TreeVisuals | None
     """
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-    classes = {topic: _rclpy_class(name) for topic, name in TOPIC_TYPES.items()}
+    classes = {topic: rclpy_class(name) for topic, name in TOPIC_TYPES.items()}
     volatile = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
                           durability=DurabilityPolicy.VOLATILE)
     latched = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.RELIABLE,
