@@ -149,6 +149,16 @@ class EpisodeObserver(Protocol):
         ...
 
 
+class PostTickObserver(EpisodeObserver):
+    """An observer that only adds a post-tick hook (``sim --watch``'s terminal watch); the rest do nothing."""
+
+    def __init__(self, hook: Callable[[Runtime], None]) -> None:
+        self.hook = hook
+
+    def attach(self, sim: Simulation, runtime: Runtime) -> None:
+        runtime.post_tick.append(self.hook)
+
+
 class ObservedIO:
     """SimIO with its reads and commands shown to observers; below the gate, so they see what the base sees."""
 

@@ -98,27 +98,6 @@ def _check(args: argparse.Namespace) -> str:
     return perception
 
 
-class _Watch:
-    """``--watch`` as an episode observer: the terminal watch among the runtime's post-tick hooks."""
-
-    def __init__(self, stream: Any) -> None:
-        from bt_companion.tree.watch import TerminalWatch
-
-        self.watch = TerminalWatch(stream, period_s=1.0)
-
-    def attach(self, sim: Any, runtime: Any) -> None:
-        runtime.post_tick.append(self.watch)
-
-    def on_read(self, frame: Any) -> None:
-        pass
-
-    def on_command(self, t: float, cmd: Any) -> None:
-        pass
-
-    def close(self, result: Any) -> None:
-        pass
-
-
 def run(args: argparse.Namespace) -> int:
     from bt_companion.commands import available_cpus
     from bt_companion.sim.faults import load_faults
@@ -140,7 +119,12 @@ def run(args: argparse.Namespace) -> int:
         from bt_companion.sim.runner import run_episode
 
         faults = load_faults(args.faults) if args.faults else None  # checked before anything runs
-        observers: list[Any] = [_Watch(sys.stderr)] if args.watch else []
+        observers: list[Any] = []
+        if args.watch:
+            from bt_companion.sim.runner import PostTickObserver
+            from bt_companion.tree.watch import TerminalWatch
+
+            observers.append(PostTickObserver(TerminalWatch(sys.stderr, period_s=1.0)))
         if args.bag:
             from bt_companion.sim.bag_recorder import EpisodeBag
 
