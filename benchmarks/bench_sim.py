@@ -7,7 +7,8 @@ passer-by), and the ratios to the issue's goals:
 Each is measured twice: the simulator alone (physics, people, contacts, scans, sensor frames
 read at 10 Hz) and a full episode with the ``follow_nearest`` tree (adds the tree's ticks:
 in lidar mode the perception helper's detector and tracker, which are not the simulator's).
-Also: one social-force step for 12 and 20 people, and one scan with and without ray culling.
+Also: one social-force step for 12 and 20 people, and one scan (the people's articulated bodies
+as posed at t = 8 s) with the closed-form caster and with Bullet's, with and without its ray culling.
 Timing numbers belong here, never in tests; the machine is shared, so read medians.
 """
 
@@ -91,18 +92,28 @@ obstacles:
         return statistics.median(samples)
 
 
-def scan_ms(points: int, cull: bool, reps: int = 15) -> tuple[float, int, int]:
-    """Median wall ms of one scan of group_size_12 at t = 8 s, rays cast, points returned."""
+def scan_ms(points: int, caster: str, cull: bool = True, reps: int = 15) -> tuple[float, int, int]:
+    """Median wall ms of one scan of group_size_12 at t = 8 s, rays Bullet cast, points returned.
+
+    ``caster``: ``analytic`` (the default, closed form; ``cull`` does not apply to it and it casts
+    no Bullet ray) or ``bullet`` (the reference, with or without its ray culling).
+
+    The people are scanned as the simulator scans them: each at their heading, with their own
+    size and gait phase (articulated bodies, limbs swinging), so the timing is of the real
+    bodies, not of standard ones standing still.
+    """
     sc = load_scenario(SCENARIO)
     with Simulation(sc, seed=0, config=SimConfig(perception="lidar", lidar=LidarConfig(points=points))) as sim:
         sim.advance_to(8.0)
         pp = sim.people
-        lidar = Lidar(sim.world, replace(sim.lidar.config, cull=cull), np.random.default_rng(0))
+        present = np.nonzero(pp.present)[0]
+        lidar = Lidar(sim.world, replace(sim.lidar.config, caster=caster, cull=cull), np.random.default_rng(0))
         times = []
         n_pts = 0
         for k in range(reps):
             t0 = time.perf_counter()
-            pts = lidar.scan(sim.robot.x, sim.robot.y, 0.4, sim.robot.yaw, k, pp.pos[pp.present])
+            pts = lidar.scan(sim.robot.x, sim.robot.y, 0.4, sim.robot.yaw, k, pp.pos[present], pp.yaw[present],
+                             bodies=pp.bodies(present))
             times.append(time.perf_counter() - t0)
             n_pts = len(pts)
         return statistics.median(times) * 1e3, lidar.last_cast, n_pts
@@ -119,10 +130,12 @@ def main(argv: list[str] | None = None) -> int:
     print(f"people step (social force), 12 people: {people_step_us(12):7.1f} us   20 people: "
           f"{people_step_us(20):7.1f} us (CPU time, median)")
     for points in (20000, 8000):
-        full = scan_ms(points, cull=False)
-        cull = scan_ms(points, cull=True)
-        print(f"scan {points:>5} rays: all rays cast {full[0]:6.2f} ms; culled {cull[0]:6.2f} ms "
-              f"({cull[1]} rays cast, {cull[2]} points) -> {full[0] / cull[0]:.2f}x faster")
+        closed = scan_ms(points, "analytic")
+        full = scan_ms(points, "bullet", cull=False)
+        cull = scan_ms(points, "bullet", cull=True)
+        print(f"scan {points:>5} rays ({closed[2]} points): closed form {closed[0]:6.2f} ms; Bullet all rays cast "
+              f"{full[0]:6.2f} ms, culled {cull[0]:6.2f} ms ({cull[1]} rays cast, {cull[2]} points) -> culling "
+              f"{full[0] / cull[0]:.2f}x, closed form {cull[0] / closed[0]:.2f}x faster than culled Bullet")
     goals = (("lidar", 20000, 3.0), ("lidar", 8000, 8.0), ("oracle", 20000, 50.0))
     print("real-time factors, wall clock (and per CPU second of this process, which other load does not "
           "change); ratio = wall RTF / goal")

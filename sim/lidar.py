@@ -9,16 +9,23 @@ nothing are dropped, as a real driver drops them).
 
 Two casters (``LidarConfig.caster``), the same scan to Bullet's tolerance:
 - ``analytic`` (the default): every body in the world is an upright box, an upright
-  cylinder, or made of upright capsules and spheres (people), so where a ray first meets one
-  is closed-form arithmetic (``sim/ray_primitives.py``), a dozen numpy operations for all the
-  rays near a body. The ground (the plane z = 0) and the walls (the inner faces of the bounds
-  rectangle) are closed-form too. Only the rays a body's bounding cylinder selects are tested
-  against it (shortcuts 1-3 below), and of a person only the parts whose height the ray
-  passes there. A whole scan costs about 2 ms; Bullet's convex casts cost 3-15 us a ray.
+  cylinder, or made of capsules and a sphere (people: ``sim/bodies.py``, each at their own
+  size, legs and arms swinging as they walk), so where a ray first meets one is closed-form
+  arithmetic (``sim/ray_primitives.py``), a dozen numpy operations for all the rays near a
+  body. The ground (the plane z = 0) and the walls (the inner faces of the bounds rectangle)
+  are closed-form too. Only the rays a body's bounding cylinder selects are tested against
+  it (shortcuts 1-3 below), and of a person only the parts whose height the ray passes
+  there. A whole scan costs a few ms; Bullet's convex casts cost 3-15 us a ray.
 - ``bullet``: pybullet's ``rayTestBatch`` against the same bodies, the reference. Its convex
   cast stops about a millimetre short of a surface (more at grazing incidence) and reports a
   hit for some rays that pass within a millimetre of a body; ``tests/test_sim_lidar.py``
-  checks that the two differ only there.
+  checks that the two differ only there. Bullet's people are fixed shapes at their own
+  size in the rest pose (standing, arms down): it does not swing limbs, so with walking
+  people the two casters differ by the swing; the agreement test uses standing people.
+
+Returns drop out independently per point with probability ``LidarConfig.dropout`` (dark
+clothing, glass), from a random stream of their own, so the range noise is drawn the same
+with and without dropout.
 
 Bullet's casting is cut by four exact shortcuts, which change no point:
 1. The ground is the plane z = 0, so a ray that hits nothing else ends on it at a range
@@ -33,8 +40,9 @@ Bullet's casting is cut by four exact shortcuts, which change no point:
    azimuth, so the rays within each body's width are found by binary search.
 4. Of those rays, one that provably misses every real shape is not cast either (given the
    people's headings): each obstacle's box or cylinder, each part of each person (legs,
-   torso halves, head) and the robot's body, each widened by 3 cm, are tested exactly
-   (``_may_hit_any``). About a third of the rays inside the bounding cylinders miss (beside
+   torso halves, shoulders, arms, head, in the rest pose Bullet's bodies have) and the
+   robot's body, each widened by 3 cm, are tested exactly (``_may_hit_any``). About a
+   third of the rays inside the bounding cylinders miss (beside
    a box, over its top, between a person's legs, around the head), and a miss costs Bullet
    about 3 us, a hit on a box 3 us, on a person 7-10 us, on a cylinder ~15 us (its convex
    cast). What step 4 may drop is only ever a ray Bullet would return empty: a ray ending
@@ -59,10 +67,8 @@ import numpy as np
 import pybullet as pb
 
 from bt_companion.sim import ray_primitives
+from bt_companion.sim.bodies import Bodies, BodyParts
 from bt_companion.sim.world import (
-    PERSON_HEIGHT_M,
-    PERSON_PRIMITIVES,
-    PERSON_RADIUS_M,
     ROBOT_CLEARANCE_M,
     ROBOT_HEIGHT_M,
     ROBOT_LENGTH_M,
@@ -100,19 +106,27 @@ class LidarConfig:
     #: reference (``threads`` and ``cull`` apply to it only). They agree to Bullet's convex-cast
     #: tolerance (~1 mm) on the same returns; tests check it.
     caster: str = "analytic"
+    #: The share of returns lost, independently per point (0: none), as on dark clothing.
+    dropout: float = 0.0
 
 
 class Lidar:
     """Casts one scan at a time from a sensor pose in the world."""
 
-    def __init__(self, world: World, config: LidarConfig, rng: np.random.Generator) -> None:
+    def __init__(self, world: World, config: LidarConfig, rng: np.random.Generator,
+                 dropout_rng: np.random.Generator | None = None) -> None:
+        """``rng`` draws the range noise; ``dropout_rng`` the dropped returns (default: a child of ``rng``'s
+        seed, which leaves ``rng``'s own draws as they are)."""
         if not 1 <= config.points <= 2_000_000:
             raise ValueError(f"lidar points must be in 1..2e6, got {config.points}")
         if config.caster not in ("analytic", "bullet"):
             raise ValueError(f"lidar caster must be 'analytic' or 'bullet', got {config.caster!r}")
+        if not 0.0 <= config.dropout < 1.0:
+            raise ValueError(f"lidar dropout must be in [0, 1), got {config.dropout!r}")
         self.world = world
         self.config = config
         self.rng = rng
+        self.dropout_rng = dropout_rng if dropout_rng is not None else rng.spawn(1)[0]
         n = config.points
         k = np.arange(n)
         az = (k * _GOLDEN % 1.0) * 2 * math.pi
@@ -123,17 +137,14 @@ class Lidar:
         self._caz, self._saz = np.cos(self._az), np.sin(self._az)
         self._cel, self._sel = np.cos(el[order]), np.sin(el[order])
         self._el_step = (hi - lo) / n
-        parts = np.array(PERSON_PRIMITIVES, dtype=float).T  # radius, x, y, z_low, z_high rows
-        self._shape = (parts[0].copy(), parts[1], parts[2], parts[3], parts[4])  # the exact primitives
-        parts[0] += _PART_MARGIN_M
-        self._parts = (parts[0], parts[1], parts[2], parts[3], parts[4])
         self.last_bodies = np.zeros(0, dtype=int)  # body hit by each returned point (-1: ground)
         self.last_cast = 0  # rays Bullet cast for the last scan
         self.last_rays = np.zeros(0, dtype=int)  # the ray (index into the pattern) of each returned point
         self.last_noise = np.zeros(0)  # the range noise added to each returned point
 
     def scan(self, x: float, y: float, z: float, yaw: float, scan_index: int, people_xy: np.ndarray,
-             people_yaw: np.ndarray | None = None, people_bodies: Sequence[int] | None = None) -> np.ndarray:
+             people_yaw: np.ndarray | None = None, people_bodies: Sequence[int] | None = None,
+             bodies: Bodies | None = None) -> np.ndarray:
         """One scan from a sensor at (x, y, z) with heading yaw; ``people_xy`` (P, 2) are present people.
 
         ``people_yaw`` (P,) are the bodies' headings as placed in the world (0 when not given).
@@ -141,7 +152,9 @@ class Lidar:
         its culling uses them to test each body part on its own (shortcut 4 of the module
         docstring; without them no ray is culled finer than by the bounding cylinders, the
         same cloud either way). ``people_bodies`` (P,), their Bullet body IDs, only label
-        ``last_bodies`` for the analytic caster (-2 when not given).
+        ``last_bodies`` for the analytic caster (-2 when not given). ``bodies`` (P people):
+        their sizes and gait (default: the standard body, standing); the analytic caster
+        poses them, Bullet's culling takes them at rest, as its shapes are.
         """
         cfg = self.config
         n = cfg.points
@@ -170,21 +183,29 @@ class Lidar:
 
         slant = np.where(hits_ground, ground_slant, np.inf)
         body = np.full(n, -1, dtype=int)
+        if bodies is None:
+            bodies = Bodies.standard(len(people_xy))
+        elif len(bodies) != len(people_xy):
+            raise ValueError(f"{len(bodies)} bodies for {len(people_xy)} people")
+        parts = (bodies if cfg.caster == "analytic" else bodies.at_rest()).parts()
         if cfg.caster == "analytic":
-            _, reach, wall_body, per_body = self._candidates(x, y, z, ca, sa, se / ce, reach, people_xy, off + yaw)
+            _, reach, wall_body, per_body = self._candidates(x, y, z, ca, sa, se / ce, reach, people_xy, off + yaw,
+                                                             parts)
             on_wall = wall_body >= 0
             slant[on_wall] = reach[on_wall] / ce[on_wall]
             body[on_wall] = wall_body[on_wall]
             if people_yaw is None:
                 people_yaw = np.zeros(len(people_xy))
             self._first_hits(x, y, z, ca, sa, se / ce, ce, reach, slant, body, per_body, people_xy, people_yaw,
-                             people_bodies)
+                             people_bodies, parts)
             self.last_cast = 0
         else:
-            self._cast_bullet(x, y, z, ca, sa, ce, se, reach, slant, body, people_xy, off + yaw, people_yaw)
+            self._cast_bullet(x, y, z, ca, sa, ce, se, reach, slant, body, people_xy, off + yaw, people_yaw, parts)
         ret = np.nonzero(np.isfinite(slant))[0]
         r = slant[ret] + self.rng.normal(0.0, cfg.range_noise_m, size=len(ret))
         ok = (r >= cfg.range_min_m) & (r <= cfg.range_max_m)
+        if cfg.dropout > 0.0:  # after the noise: the noise draws are the same with and without dropout
+            ok &= self.dropout_rng.random(len(ret)) >= cfg.dropout
         ret, r = ret[ok], r[ok]
         self.last_bodies = body[ret]
         self.last_rays = ret
@@ -199,7 +220,7 @@ class Lidar:
     def _first_hits(self, x: float, y: float, z: float, ca: np.ndarray, sa: np.ndarray, tn: np.ndarray,
                     ce: np.ndarray, reach: np.ndarray, slant: np.ndarray, body: np.ndarray,
                     per_body: list[np.ndarray], people_xy: np.ndarray, people_yaw: np.ndarray,
-                    people_bodies: Sequence[int] | None) -> None:
+                    people_bodies: Sequence[int] | None, parts: BodyParts) -> None:
         """The analytic caster: each ray's first hit on the robot, the obstacles and the people.
 
         Fills ``slant`` and ``body`` in place where a body comes before the ray's ground or wall
@@ -248,7 +269,7 @@ class Lidar:
         if people and any(len(rays) for rays in people):
             rays = np.concatenate(people)
             who = np.repeat(np.arange(len(people)), [len(r) for r in people])
-            h = self._people_entry(x, y, z, ca[rays], sa[rays], tn[rays], people_xy, people_yaw, who)
+            h = self._people_entry(x, y, z, ca[rays], sa[rays], tn[rays], people_xy, people_yaw, who, parts)
             np.minimum.at(best, rays, h)  # a ray in two people's windows meets the nearer first
             won = np.isfinite(h) & (h == best[rays])
             uid = np.full(len(people), -2) if people_bodies is None else np.asarray(people_bodies, dtype=int)
@@ -257,44 +278,54 @@ class Lidar:
         slant[hit] = best[hit] / ce[hit]
         body[hit] = best_body[hit]
 
-    def _people_entry(self, x: float, y: float, z: float, ca: np.ndarray, sa: np.ndarray, tn: np.ndarray,
-                      people_xy: np.ndarray, people_yaw: np.ndarray, who: np.ndarray) -> np.ndarray:
+    @staticmethod
+    def _people_entry(x: float, y: float, z: float, ca: np.ndarray, sa: np.ndarray, tn: np.ndarray,
+                      people_xy: np.ndarray, people_yaw: np.ndarray, who: np.ndarray, parts: BodyParts) -> np.ndarray:
         """Where each ray enters the person ``who`` names (inf: misses them): (ray, person) pairs, (M,).
 
         A body part is tested only on the rays that pass its height while crossing the
-        person's bounding cylinder: a ray at knee height there cannot meet the head. Most
-        rays pass one or two parts' heights, so each pair costs about two primitives, not five.
+        person's bounding cylinder (radius: how far their parts reach out, swinging arms and
+        legs included): a ray at knee height there cannot meet the head. Most rays pass two
+        to four parts' heights. All the (pair, part) tests go through one vectorised capsule
+        entry (the parts differ in size from person to person), then each pair keeps its
+        nearest entry.
         """
-        r, ox, oy, z_lo, z_hi = self._shape
+        k = parts.radius.shape[1]
         c, s = np.cos(people_yaw)[:, None], np.sin(people_yaw)[:, None]
-        part_x = people_xy[:, :1] + c * ox - s * oy - x  # (P, parts), from the sensor
-        part_y = people_xy[:, 1:2] + s * ox + c * oy - y
+        px, py = people_xy[:, :1], people_xy[:, 1:2]
+        # each part's segment from the sensor (A) and its direction (E), in the world frame, (P, parts)
+        a_x = px + c * parts.ax - s * parts.ay - x
+        a_y = py + s * parts.ax + c * parts.ay - y
+        a_z = parts.az - z
+        dx, dy = parts.bx - parts.ax, parts.by - parts.ay
+        e_x, e_y, e_z = c * dx - s * dy, s * dx + c * dy, parts.bz - parts.az
+        z_lo, z_hi = parts.z_range()
+        reach = parts.reach()[who]
         along = (people_xy[who, 0] - x) * ca + (people_xy[who, 1] - y) * sa  # to the closest approach
-        z_near = z + tn * (along - PERSON_RADIUS_M)  # the ray's heights where it may be inside the body
-        z_far = z + tn * (along + PERSON_RADIUS_M)
+        z_near = z + tn * (along - reach)  # the ray's heights where it may be inside the body
+        z_far = z + tn * (along + reach)
         z_min, z_max = np.minimum(z_near, z_far), np.maximum(z_near, z_far)
+        band = (z_max[:, None] >= z_lo[who]) & (z_min[:, None] <= z_hi[who])  # (M, parts)
+        pair, part = np.nonzero(band)  # pairs in order, each with its parts
         h = np.full(len(who), np.inf)
-        for p in range(len(r)):
-            sel = np.nonzero((z_max >= z_lo[p] - r[p]) & (z_min <= z_hi[p] + r[p]))[0]
-            if not len(sel):
-                continue
-            dx, dy = part_x[who[sel], p], part_y[who[sel], p]
-            cas, sas, tns = ca[sel], sa[sel], tn[sel]
-            hp = ray_primitives.sphere_entry(dx, dy, z_lo[p] - z, cas, sas, tns, r[p])
-            if z_hi[p] > z_lo[p]:  # a capsule: its cylinder and its top ball too
-                hp = np.minimum(hp, ray_primitives.sphere_entry(dx, dy, z_hi[p] - z, cas, sas, tns, r[p]))
-                hp = np.minimum(hp, ray_primitives.cylinder_entry(dx, dy, z, cas, sas, tns, r[p], z_lo[p], z_hi[p]))
-            h[sel] = np.minimum(h[sel], hp)
+        if not len(pair):
+            return h
+        flat = who[pair] * k + part
+        hp = ray_primitives.capsule_entry(a_x.ravel()[flat], a_y.ravel()[flat], a_z.ravel()[flat], e_x.ravel()[flat],
+                                          e_y.ravel()[flat], e_z.ravel()[flat], ca[pair], sa[pair], tn[pair],
+                                          parts.radius.ravel()[flat])
+        first = np.flatnonzero(np.concatenate([[True], pair[1:] != pair[:-1]]))
+        h[pair[first]] = np.minimum.reduceat(hp, first)
         return h
 
     def _cast_bullet(self, x: float, y: float, z: float, ca: np.ndarray, sa: np.ndarray, ce: np.ndarray,
                      se: np.ndarray, reach: np.ndarray, slant: np.ndarray, body: np.ndarray, people_xy: np.ndarray,
-                     az_shift: float, people_yaw: np.ndarray | None) -> None:
+                     az_shift: float, people_yaw: np.ndarray | None, parts: BodyParts) -> None:
         """Bullet's ray casts (the reference caster): fills ``slant`` and ``body`` in place."""
         cfg = self.config
         if cfg.cull:
             cast, reach, wall_body, _ = self._candidates(x, y, z, ca, sa, se / ce, reach, people_xy, az_shift,
-                                                         people_yaw)
+                                                         parts, people_yaw)
             # a ray that meets a wall below its top ends there (unless Bullet finds a body before it)
             on_wall = wall_body >= 0
             slant[on_wall] = reach[on_wall] / ce[on_wall]
@@ -321,7 +352,7 @@ class Lidar:
                 body[sel[hit]] = uid[hit]
 
     def _candidates(self, x: float, y: float, z: float, ca: np.ndarray, sa: np.ndarray, tan_el: np.ndarray,
-                    reach: np.ndarray, people_xy: np.ndarray, az_shift: float,
+                    reach: np.ndarray, people_xy: np.ndarray, az_shift: float, shapes: BodyParts,
                     people_yaw: np.ndarray | None = None
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[np.ndarray]]:
         """Rays that could hit a body; reach clipped at the walls; the wall body each ray ends on (or -1);
@@ -351,8 +382,8 @@ class Lidar:
         circles = [geo.obstacle_circles]
         tops = [geo.obstacle_tops]
         if len(people_xy):
-            circles.append(np.column_stack([people_xy, np.full(len(people_xy), PERSON_RADIUS_M + 0.03)]))
-            tops.append(np.full(len(people_xy), PERSON_HEIGHT_M + 0.02))
+            circles.append(np.column_stack([people_xy, shapes.reach() + 0.03]))
+            tops.append(shapes.top() + 0.02)
         circ = np.concatenate(circles, axis=0)
         top = np.concatenate(tops)
         n = len(self._az)
@@ -392,13 +423,13 @@ class Lidar:
             wall_end = ((t_wall[idx] <= reach[idx] + _PART_MARGIN_M)
                         & (z_wall[idx] <= geo.wall_height_m + _PART_MARGIN_M))
             keep = wall_end | self._may_hit_any(idx, x, y, z, ca, sa, tan_el, reach, people_xy, people_yaw,
-                                                az_shift)
+                                                az_shift, shapes)
             cast[idx[~keep]] = False
         return cast, reach, wall_body, per_body
 
     def _may_hit_any(self, sel: np.ndarray, x: float, y: float, z: float, ca: np.ndarray, sa: np.ndarray,
                      tan_el: np.ndarray, reach: np.ndarray, people_xy: np.ndarray,
-                     people_yaw: np.ndarray, az_shift: float) -> np.ndarray:
+                     people_yaw: np.ndarray, az_shift: float, parts: BodyParts) -> np.ndarray:
         """Which of the rays ``sel`` may hit a body other than the ground and the walls (a mask).
 
         The bounding cylinders above decide which rays are cast; inside them many rays pass a
@@ -444,14 +475,21 @@ class Lidar:
             else:
                 hit[w] = self._enters_box(sel[w], x, y, z, ca, sa, tan_el, reach, cx, cy, hx + m, hy + m, yaw,
                                           -m, h + m)
-        r, ox, oy, z_lo, z_hi = self._parts
-        for (px, py), yaw in zip(people_xy, people_yaw, strict=True):
-            w = window(px, py, PERSON_RADIUS_M + m)
+        reach_p = parts.reach()
+        for i, ((px, py), yaw) in enumerate(zip(people_xy, people_yaw, strict=True)):
+            w = window(px, py, reach_p[i] + m)
             if not len(w):
                 continue
             c, s = math.cos(yaw), math.sin(yaw)
-            hit[w] = self._enters_cylinders(sel[w], x, y, z, ca, sa, tan_el, reach, px + c * ox - s * oy,
-                                            py + s * ox + c * oy, r, z_lo - r, z_hi + r)
+            ax, ay, bx, by = parts.ax[i], parts.ay[i], parts.bx[i], parts.by[i]
+            a_x, a_y = (px + c * ax - s * ay - x)[:, None], (py + s * ax + c * ay - y)[:, None]
+            e_x, e_y = (c * (bx - ax) - s * (by - ay))[:, None], (s * (bx - ax) + c * (by - ay))[:, None]
+            sw = sel[w]
+            # each part widened by the margin: does the cast segment [0, reach] enter it (or start in it)?
+            h = ray_primitives.capsule_entry(a_x, a_y, (parts.az[i] - z)[:, None], e_x, e_y,
+                                             (parts.bz[i] - parts.az[i])[:, None], ca[sw], sa[sw], tan_el[sw],
+                                             (parts.radius[i] + m)[:, None], inside=0.0)
+            hit[w] = (h <= reach[sw]).any(axis=0)
         return hit
 
     @staticmethod

@@ -24,6 +24,12 @@ The forces (accelerations, m/s^2), after Helbing & Molnar (1995) and Moussaid et
   ahead slows down, one more than a metre behind speeds up): the behaviour that keeps real
   groups together over 30 m, while leaving room for scripted formations such as a line.
 Speeds are capped at 1.3 v0, as in Helbing's model.
+
+Bodies differ in size (``height_m``, ``radius_m``: sim/bodies.py): each person's "social"
+radius is ``person_radius_m`` plus how much wider their body is than the standard one
+(0.225 m), so a broad person keeps more room and a child less, and the standard body keeps
+exactly the old value (0.3 m): scenarios without sizes walk as before, to the bit. The gait
+phase each body is posed with advances with the distance each person walks.
 """
 
 from __future__ import annotations
@@ -33,6 +39,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bt_companion.sim import bodies as body_model
 from bt_companion.sim.scenario import PersonSpec
 from bt_companion.sim.world import ROBOT_RADIUS_M, StaticGeometry
 
@@ -44,7 +51,7 @@ class SocialForceParams:
     tau_s: float = 0.5
     person_a: float = 2.0
     person_b: float = 0.3
-    person_radius_m: float = 0.3  # "social" radius, a little more than the body
+    person_radius_m: float = 0.3  # "social" radius of the standard body, a little more than its 0.225 m
     group_repulsion_factor: float = 0.25
     anisotropy: float = 0.35
     obstacle_a: float = 4.0
@@ -81,6 +88,12 @@ class People:
         for i, s in enumerate(specs):  # face the first waypoint
             if s.path:
                 self.yaw[i] = math.atan2(s.path[0].y - s.start[1], s.path[0].x - s.start[0])
+        # body sizes (the scenario's, resolved) and the gait phase that poses them (sim/bodies.py)
+        sizes = [body_model.resolve_size(s.height_m, s.radius_m) for s in specs]
+        self.height_m = np.array([h for h, _ in sizes], dtype=float).reshape(n)
+        self.radius_m = np.array([r for _, r in sizes], dtype=float).reshape(n)
+        self.gait_phase = np.zeros(n)
+        self._social_r = self.p.person_radius_m + (self.radius_m - body_model.DEFAULT_RADIUS_M)
         self.wp_index = np.zeros(n, dtype=int)
         self.wait_until = np.full(n, -1.0)
         self.appears = np.array([s.appears_s for s in specs])
@@ -111,6 +124,12 @@ class People:
         if group is None:
             return -1
         return self._labels.setdefault(group, len(self._labels))
+
+    def bodies(self, idx: np.ndarray | slice = slice(None)) -> body_model.Bodies:
+        """The bodies of the people ``idx`` selects as they are now: sizes, gait phase, swing by speed."""
+        v = self.vel[idx]
+        return body_model.Bodies(self.height_m[idx], self.radius_m[idx], self.gait_phase[idx],
+                             body_model.swing_amplitude(np.sqrt(v[:, 0] ** 2 + v[:, 1] ** 2)))
 
     def set_group(self, pid: int, group: str | None) -> None:
         """Change the walking group a person coheres with (a ``leaves``/``joins`` event)."""
@@ -179,14 +198,14 @@ class People:
     # is tiny, so the cost is the number of numpy calls, not arithmetic; einsum and 3D arrays
     # would double it.
 
-    def _people_force(self, pos: np.ndarray, heading: np.ndarray, lab: np.ndarray) -> np.ndarray:
+    def _people_force(self, pos: np.ndarray, heading: np.ndarray, lab: np.ndarray, social_r: np.ndarray) -> np.ndarray:
         p = self.p
         dx = pos[:, 0:1] - pos[:, 0]  # (i, j): i - j
         dy = pos[:, 1:2] - pos[:, 1]
         dist = np.sqrt(dx * dx + dy * dy)
         np.fill_diagonal(dist, np.inf)
         inv = 1.0 / np.maximum(dist, 1e-6)
-        mag = p.person_a * np.exp((2 * p.person_radius_m - dist) / p.person_b)
+        mag = p.person_a * np.exp((social_r[:, None] + social_r - dist) / p.person_b)
         # anisotropy: cos of the angle between i's heading and the direction to j
         cos_phi = -(dx * heading[:, 0:1] + dy * heading[:, 1:2]) * inv
         mag *= p.anisotropy + (1 - p.anisotropy) * 0.5 * (1 + cos_phi)
@@ -205,8 +224,9 @@ class People:
         h[moving] = v[moving] / speed[moving, None]
         return h
 
-    def _static_force(self, pos: np.ndarray) -> np.ndarray:
+    def _static_force(self, pos: np.ndarray, social_r: np.ndarray) -> np.ndarray:
         p = self.p
+        rad = social_r[:, None]
         fx = np.zeros(len(pos))
         fy = np.zeros(len(pos))
         px, py = pos[:, 0:1], pos[:, 1:2]
@@ -216,7 +236,7 @@ class People:
             dx = px - (ax + s * abx)
             dy = py - (ay + s * aby)
             d = np.maximum(np.sqrt(dx * dx + dy * dy), 1e-6)
-            w = p.obstacle_a * np.exp((p.person_radius_m - d) / p.obstacle_b) / d
+            w = p.obstacle_a * np.exp((rad - d) / p.obstacle_b) / d
             fx += (w * dx).sum(axis=1)
             fy += (w * dy).sum(axis=1)
         if len(self._circ):
@@ -224,12 +244,13 @@ class People:
             dy = py - self._circ[:, 1]
             dc = np.maximum(np.sqrt(dx * dx + dy * dy), 1e-6)
             d = np.maximum(dc - self._circ[:, 2], 1e-3)
-            w = p.obstacle_a * np.exp((p.person_radius_m - d) / p.obstacle_b) / dc
+            w = p.obstacle_a * np.exp((rad - d) / p.obstacle_b) / dc
             fx += (w * dx).sum(axis=1)
             fy += (w * dy).sum(axis=1)
         return np.stack([fx, fy], axis=1)
 
-    def _robot_force(self, pos: np.ndarray, robot_xy: np.ndarray, heading: np.ndarray) -> np.ndarray:
+    def _robot_force(self, pos: np.ndarray, robot_xy: np.ndarray, heading: np.ndarray,
+                     social_r: np.ndarray) -> np.ndarray:
         p = self.p
         dx = pos[:, 0] - robot_xy[0]
         dy = pos[:, 1] - robot_xy[1]
@@ -237,12 +258,12 @@ class People:
         hx, hy = heading[:, 0], heading[:, 1]
         ahead = -(dx * hx + dy * hy)  # > 0: the robot is in front of the person
         lateral = dx * hy - dy * hx  # > 0: the robot is on the person's left
-        mag = p.robot_a * np.exp((p.person_radius_m + ROBOT_RADIUS_M - d) / p.robot_b)
+        mag = p.robot_a * np.exp((social_r + ROBOT_RADIUS_M - d) / p.robot_b)
         mag *= (p.anisotropy + (1 - p.anisotropy) * 0.5 * (1 + ahead / d)) / d
         # steering: a robot ahead on the path is passed, not pushed against. A pure repulsion
         # acting head-on only slows a person down; people instead veer early to the side the
         # robot is not on (to their right when it is dead ahead).
-        clear = ROBOT_RADIUS_M + p.person_radius_m + p.steer_clearance_m
+        clear = ROBOT_RADIUS_M + social_r + p.steer_clearance_m
         w = (np.minimum(np.maximum(1.0 - ahead / p.steer_range_m, 0.0), 1.0) * (ahead > 0)
              * np.maximum(1.0 - np.abs(lateral) / clear, 0.0))
         steer = p.steer_gain * w * np.where(lateral > 0, -1.0, 1.0)  # -1: veer right
@@ -305,13 +326,14 @@ class People:
         acc = (e * (v0 * factor)[:, None] - vel) * (1.0 / self.p.tau_s)
         pos = self.pos[idx]
         heading = self._heading(idx, e)
-        robot_force = self._robot_force(pos, robot_xy, heading)
+        social_r = self._social_r[idx]
+        robot_force = self._robot_force(pos, robot_xy, heading, social_r)
         attentive = self.attentive[idx]
         if not attentive.all():
             robot_force[~attentive] = 0.0  # inattentive: neither repelled by nor steering around the robot
-        external = self._static_force(pos) + robot_force + coh
+        external = self._static_force(pos, social_r) + robot_force + coh
         if len(pos) > 1:
-            external += self._people_force(pos, heading, self.group_label[idx])
+            external += self._people_force(pos, heading, self.group_label[idx], social_r)
         standing = v0 <= 0.0
         if standing.any():
             external[standing] *= self.p.standing_factor
@@ -326,6 +348,7 @@ class People:
             speed = np.minimum(speed, vmax)
         self.vel[idx] = vel
         self.pos[idx] = pos + vel * dt
+        self.gait_phase[idx] = body_model.advance_phase(self.gait_phase[idx], speed * dt, self.height_m[idx])
         target = np.arctan2(vel[:, 1], vel[:, 0])
         cur = self.yaw[idx]
         dyaw = (target - cur + math.pi) % (2 * math.pi) - math.pi

@@ -1,8 +1,8 @@
 """Exact first-hit distances of LiDAR rays against the sim's primitive shapes, in closed form.
 
-Why not Bullet: every body in the world is an upright box, an upright cylinder, an upright
-capsule or a sphere, and for these the first point a ray meets is a quadratic or a slab
-test. pybullet's ``rayTestBatch`` runs a convex cast per ray and body (3-15 us each, the
+Why not Bullet: every body in the world is an upright box, an upright cylinder, a capsule
+(upright, or tilted: a swinging leg or arm) or a sphere, and for these the first point a ray
+meets is a quadratic or a slab test. pybullet's ``rayTestBatch`` runs a convex cast per ray and body (3-15 us each, the
 larger part of an episode's CPU time with the 20k-ray LiDAR), and returns one Python tuple a
 ray. Here a few hundred rays against one shape are a dozen numpy operations.
 
@@ -124,4 +124,66 @@ def nearest_capsule_entry(x: float, y: float, z: float, ca: np.ndarray, sa: np.n
     if long.any():
         h = np.minimum(h, upright_cylinders(x, y, z, ca, sa, tn, cx[long], cy[long], radius[long], z_lo[long],
                                             z_hi[long]).min(axis=0))
+    return h
+
+
+def capsule_entry(ax: np.ndarray, ay: np.ndarray, az: np.ndarray, ex: np.ndarray, ey: np.ndarray, ez: np.ndarray,
+                  ca: np.ndarray, sa: np.ndarray, tn: np.ndarray, radius: float | np.ndarray,
+                  inside: float = _INF) -> np.ndarray:
+    """Entry into capsules of any orientation: core segments from A = (ax, ay, az) (from the sensor) to A + E.
+
+    All arguments broadcast; E = (ex, ey, ez) may be zero (a sphere). ``inside`` is returned
+    where the ray starts inside the capsule (inf by default, as the other entries do).
+
+    With the ray ``p(h) = h v``, ``v = (ca, sa, tn)``, ``m = -A`` (the sensor from A), the
+    axial coordinate is ``y(h) = (m + h v).E`` (0 at A, ``E.E`` at the far end) and the squared
+    distance from the infinite axis times ``E.E`` is the quadratic
+    ``a h^2 + 2 b h + c`` with ``a = |E|^2 |v|^2 - (v.E)^2``, ``b = |E|^2 (m.v) - (v.E)(m.E)``,
+    ``c = |E|^2 (|m|^2 - r^2) - (m.E)^2``. The capsule is the finite cylinder round the segment
+    and the two end balls:
+    - from outside the infinite cylinder (c > 0), the ray first meets the capsule on the
+      cylinder's side if it enters it there with 0 <= y <= E.E; if it enters the infinite
+      cylinder beyond an end, the capsule's first point is on that end's ball (a point of the
+      capsule beyond an end is nearer that end than the other, and from there the finite part
+      is reached only through that end's cap disc, which lies in the ball); a ray that misses
+      the infinite cylinder, or is parallel to the axis, misses the capsule;
+    - from inside the infinite cylinder (c <= 0), beyond an end (y(0) < 0 or > E.E), the same
+      argument leaves only that end's ball; between the ends the ray starts inside.
+    So one sphere test a ray suffices, not two.
+    """
+    mx, my, mz = -ax, -ay, -az
+    ee = ex * ex + ey * ey + ez * ez
+    ve = ca * ex + sa * ey + tn * ez
+    me = mx * ex + my * ey + mz * ez
+    mv = mx * ca + my * sa + mz * tn
+    vv = 1.0 + tn * tn
+    r2 = radius * radius
+    mm = mx * mx + my * my + mz * mz
+    qa = ee * vv - ve * ve
+    qb = ee * mv - ve * me
+    qc = ee * (mm - r2) - me * me
+    disc = qb * qb - qa * qc
+    outside = qc > 0.0
+    crosses = outside & (disc >= 0.0) & (qa > 1e-12 * ee * vv)  # meets the infinite cylinder, not parallel to it
+    with np.errstate(divide="ignore", invalid="ignore"):
+        h_side = (-qb - np.sqrt(np.maximum(disc, 0.0))) / qa
+    y_side = me + h_side * ve
+    on_side = crosses & (y_side >= 0.0) & (y_side <= ee) & (h_side > 0.0)
+    # the one end ball that can be met first: by where the ray enters the infinite cylinder, or
+    # (from inside it) by where it starts
+    y_end = np.where(outside, y_side, me)
+    far = y_end > 0.0  # beyond the far end (or on the side; then unused)
+    cx, cy, cz = np.where(far, ax + ex, ax), np.where(far, ay + ey, ay), np.where(far, az + ez, az)
+    sb = cx * ca + cy * sa + cz * tn
+    sc = cx * cx + cy * cy + cz * cz - r2
+    sdisc = sb * sb - vv * sc
+    h_ball = (sb - np.sqrt(np.maximum(sdisc, 0.0))) / vv
+    beyond_end = (me < 0.0) | (me > ee) | (ee == 0.0)  # from inside the infinite cylinder (a sphere: always)
+    ball_ok = (sdisc >= 0.0) & (h_ball > 0.0) & (sc > 0.0) & np.where(outside, crosses, beyond_end)
+    h = np.where(on_side, h_side, np.where(ball_ok, h_ball, _INF))
+    if inside != _INF:  # the sensor's squared distance to the segment, against r^2
+        far_end = (mx - ex) ** 2 + (my - ey) ** 2 + (mz - ez) ** 2
+        with np.errstate(divide="ignore", invalid="ignore"):
+            dist2 = np.where(me <= 0.0, mm, np.where(me >= ee, far_end, mm - me * me / ee))
+        h = np.where(dist2 <= r2, inside, h)
     return h

@@ -244,7 +244,7 @@ class Recorder:
             for end in (first, last):
                 if end is not None:
                     td.person(img, end.pos[i, 0], end.pos[i, 1], end.yaw[i], person_colour(i, bool(end.companion[i])),
-                              str(pid))
+                              str(pid), radius_m=float(self.sim.people.radius_m[i]))
         robot_xy = np.array([f.robot[:2] for f in self.frames])
         td.polyline(img, robot_xy, ROBOT_COLOUR, 2)
         for k in marks:
@@ -297,7 +297,8 @@ class Recorder:
                         continue
                     colour = person_colour(i, bool(f.companion[i]))
                     td.polyline(img, np.array([p.pos[i] for p in past if p.present[i]]), colour, 2)
-                    td.person(img, f.pos[i, 0], f.pos[i, 1], f.yaw[i], colour, str(pid))
+                    td.person(img, f.pos[i, 0], f.pos[i, 1], f.yaw[i], colour, str(pid),
+                              radius_m=float(self.sim.people.radius_m[i]))
                     if "tracks" not in layers and f.believed is not None and pid in f.believed:
                         c = td.px([f.pos[i]])[0]  # no tracks to hull the group round: ring the true people
                         cv2.circle(img, tuple(c), int(0.45 * td.s), (0, 180, 0), 2, cv2.LINE_AA)

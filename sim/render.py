@@ -25,8 +25,9 @@ import cv2
 import numpy as np
 from numpy.typing import ArrayLike
 
+from bt_companion.sim.bodies import DEFAULT_RADIUS_M, TORSO_RADIUS
 from bt_companion.sim.scenario import BoxObstacle, Scenario
-from bt_companion.sim.world import PERSON_DEPTH_M, PERSON_SHOULDER_M, ROBOT_LENGTH_M, ROBOT_WIDTH_M, box_corners
+from bt_companion.sim.world import ROBOT_LENGTH_M, ROBOT_WIDTH_M, box_corners
 
 COMPANION_COLOURS = [(200, 90, 20), (150, 150, 0), (170, 40, 130), (220, 150, 60), (90, 120, 0), (210, 60, 180)]
 OTHER_COLOURS = [(0, 130, 240), (30, 90, 170), (60, 160, 230), (20, 60, 120)]
@@ -137,9 +138,12 @@ class TopDown:
         tip = self.px([[x, y], [x + c * hx * 1.3, y + s * hx * 1.3]])
         cv2.line(img, tuple(tip[0]), tuple(tip[1]), colour, thickness, cv2.LINE_AA)
 
-    def person(self, img: np.ndarray, x: float, y: float, yaw: float, colour, label: str | None = None) -> None:
+    def person(self, img: np.ndarray, x: float, y: float, yaw: float, colour, label: str | None = None,
+               radius_m: float = DEFAULT_RADIUS_M) -> None:
+        """A person from above at their size: an ellipse as wide as their shoulders (``radius_m``, the
+        shoulder half-width) and as deep as their torso, with a tick for their heading."""
         c = self.px([[x, y]])[0]
-        axes = (max(1, int(0.5 * PERSON_DEPTH_M * self.s)), max(1, int(0.5 * PERSON_SHOULDER_M * self.s)))
+        axes = (max(1, int(TORSO_RADIUS * radius_m * self.s)), max(1, int(radius_m * self.s)))
         cv2.ellipse(img, tuple(c), axes, -math.degrees(yaw), 0, 360, colour, -1, cv2.LINE_AA)
         nose = self.px([[x + 0.25 * math.cos(yaw), y + 0.25 * math.sin(yaw)]])[0]
         cv2.line(img, tuple(c), tuple(nose), (40, 40, 40), 1, cv2.LINE_AA)

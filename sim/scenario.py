@@ -9,8 +9,17 @@ experiment). Composed nodes keep their source marks, so each check can point at 
 Documented extensions of the contract (all optional, defaults in brackets):
 ``world.wall_height_m`` [2.0]; ``robot.max_speed_mps`` [1.5], ``robot.max_accel_mps2`` [1.5],
 ``robot.max_yaw_rate_rps`` [2.0], ``robot.odom_noise`` [0.0, fraction of speed];
-``box.height_m`` / ``cylinder.height_m`` [1.2]; person ``radius_m`` is not offered (bodies are
-fixed at shoulder width 0.45 m).
+``box.height_m`` / ``cylinder.height_m`` [1.2].
+
+Bodies (contract, "Added"): a person may set ``height_m`` (the top of the head, 0.8-2.4 m)
+[1.73] and ``radius_m`` (the shoulder half-width, 0.08-0.4 m) [in proportion to the height:
+0.225 m at 1.73 m]; ``randomize.body_height_m: [lo, hi]`` draws a height per person and seed
+(uniform, 0.8 <= lo < hi <= 2.4) for everyone who sets none [none: 1.73 m]; and
+``randomize.lidar_dropout: FRACTION`` in [0, 1) drops each LiDAR return with that probability
+[0]. The heights are drawn from a random stream of their own (``jitter``'s ``body_rng``), so
+adding ``body_height_m`` leaves every other per-seed draw (positions, speeds, delays) as it
+was, and a scenario without it draws nothing new. ``jitter`` writes every person's resolved
+height and radius into the scenario it returns (sim/bodies.py shapes the body from them).
 
 What a scenario may say is bounded, so that nonsense is an error here and never a strange run:
 a file of at most 100 kB (``yamlsrc.MAX_YAML_BYTES``) and 100 levels of nesting, no YAML aliases
@@ -34,6 +43,7 @@ import numpy as np
 import yaml
 
 from bt_companion.errors import UserError
+from bt_companion.sim.bodies import MAX_HEIGHT_M, MAX_RADIUS_M, MIN_HEIGHT_M, MIN_RADIUS_M, resolve_size
 from bt_companion.yamlsrc import YamlSourceError, compose_yaml, construct_scalar, read_yaml_text
 
 FORMAT = "bt_companion.scenario/1"
@@ -69,6 +79,8 @@ class PersonSpec:
     appears_s: float = 0.0
     vanishes_s: float | None = None
     start_delay_s: float = 0.0
+    height_m: float | None = None  # None: the default body (or a per-seed draw); jitter resolves it
+    radius_m: float | None = None  # the shoulder half-width; None: in proportion to the height
 
 
 @dataclass(frozen=True)
@@ -105,11 +117,14 @@ Obstacle = BoxObstacle | CylinderObstacle
 
 @dataclass(frozen=True)
 class Randomize:
-    """Per-seed jitter: positions uniform in +-position_m, speeds x(1 +- speed_frac), delays in [0, start_delay_s]."""
+    """Per-seed jitter: positions uniform in +-position_m, speeds x(1 +- speed_frac), delays in [0, start_delay_s];
+    body heights uniform in ``body_height_m`` (None: not drawn); ``lidar_dropout``: the share of LiDAR returns lost."""
 
     position_m: float = 0.0
     speed_frac: float = 0.0
     start_delay_s: float = 0.0
+    body_height_m: tuple[float, float] | None = None
+    lidar_dropout: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -245,7 +260,7 @@ class _Reader:
 
 _TOP = ("format", "name", "description", "duration_s", "world", "robot", "people", "events", "obstacles",
         "randomize")
-_PERSON = ("id", "start", "speed_mps", "path", "group", "appears_s", "vanishes_s")
+_PERSON = ("id", "start", "speed_mps", "path", "group", "appears_s", "vanishes_s", "height_m", "radius_m")
 _WAYPOINT = ("to", "speed_mps", "wait_s")
 _ROBOT = ("start", "max_speed_mps", "max_accel_mps2", "max_yaw_rate_rps", "odom_noise")
 
@@ -390,7 +405,12 @@ def _parse_people(rd: _Reader, node: yaml.Node, inside, duration: float) -> tupl
             raise rd.error(m["vanishes_s"], f"{f}.vanishes_s", f"must be after appears_s ({appears:g})")
         if appears >= duration:
             raise rd.error(m["appears_s"], f"{f}.appears_s", f"must be before duration_s ({duration:g})")
-        out.append(PersonSpec(pid, (start[0], start[1]), speed, tuple(path), group, appears, vanishes))
+        height = _ranged(rd, m["height_m"], f"{f}.height_m", MIN_HEIGHT_M, MAX_HEIGHT_M, "a body height") \
+            if "height_m" in m else None
+        radius = _ranged(rd, m["radius_m"], f"{f}.radius_m", MIN_RADIUS_M, MAX_RADIUS_M, "a shoulder half-width") \
+            if "radius_m" in m else None
+        out.append(PersonSpec(pid, (start[0], start[1]), speed, tuple(path), group, appears, vanishes,
+                              height_m=height, radius_m=radius))
     return tuple(out)
 
 
@@ -445,14 +465,39 @@ def _parse_obstacles(rd: _Reader, node: yaml.Node | None, inside) -> tuple[Obsta
     return tuple(out)
 
 
+def _ranged(rd: _Reader, node: yaml.Node, field: str, lo: float, hi: float, what: str) -> float:
+    """A number in [lo, hi] (metres), else an error naming the field and the value."""
+    value = rd.number(node, field)
+    if not lo <= value <= hi:
+        raise rd.error(node, field, f"{value:g} m is not {what} (allowed: {lo:g} to {hi:g} m)")
+    return value
+
+
 def _parse_randomize(rd: _Reader, node: yaml.Node | None) -> Randomize:
     if node is None:
         return Randomize()
-    m = rd.mapping(node, "randomize", ("position_m", "speed_frac", "start_delay_s"))
-    kw = {k: rd.number(v, f"randomize.{k}", min_value=0.0) for k, v in m.items()}
+    m = rd.mapping(node, "randomize", ("position_m", "speed_frac", "start_delay_s", "body_height_m", "lidar_dropout"))
+    kw = {k: rd.number(v, f"randomize.{k}", min_value=0.0) for k, v in m.items()
+          if k in ("position_m", "speed_frac", "start_delay_s")}
     if kw.get("speed_frac", 0.0) >= 0.5:
         raise rd.error(m["speed_frac"], "randomize.speed_frac", "must be < 0.5")
-    return Randomize(**kw)
+    heights = None
+    if "body_height_m" in m:
+        f = "randomize.body_height_m"
+        items = rd.sequence(m["body_height_m"], f)
+        if len(items) != 2:
+            raise rd.error(m["body_height_m"], f, f"expected [lo, hi] (2 numbers), got {len(items)} items")
+        lo, hi = (_ranged(rd, item, f"{f}[{i}]", MIN_HEIGHT_M, MAX_HEIGHT_M, "a body height")
+                  for i, item in enumerate(items))
+        if lo >= hi:
+            raise rd.error(m["body_height_m"], f, f"[{lo:g}, {hi:g}]: lo must be < hi")
+        heights = (lo, hi)
+    dropout = 0.0
+    if "lidar_dropout" in m:
+        dropout = rd.number(m["lidar_dropout"], "randomize.lidar_dropout")
+        if not 0.0 <= dropout < 1.0:
+            raise rd.error(m["lidar_dropout"], "randomize.lidar_dropout", f"must be in [0, 1), got {dropout:g}")
+    return Randomize(**kw, body_height_m=heights, lidar_dropout=dropout)
 
 
 # --------------------------------------------------------------------------- files and names
@@ -490,12 +535,16 @@ def load_scenario(name_or_path: str) -> Scenario:
 # --------------------------------------------------------------------------- per-seed jitter
 
 
-def jitter(scenario: Scenario, rng: np.random.Generator) -> Scenario:
-    """The scenario as one seed plays it: starts and waypoints moved, speeds and start times varied.
+def jitter(scenario: Scenario, rng: np.random.Generator, body_rng: np.random.Generator | None = None) -> Scenario:
+    """The scenario as one seed plays it: starts and waypoints moved, speeds and start times varied, bodies sized.
 
     The start and each waypoint get independent offsets so paths differ in shape from seed to
     seed, not just in position; group members keep their nominal formation to within
-    ``position_m``. Jittered points are clamped inside the walls.
+    ``position_m``. Jittered points are clamped inside the walls. With ``body_height_m``, one
+    height is drawn per person (in the scenario's order, also for people who set their own,
+    so that each person's draw does not depend on the others' keys) from ``body_rng``
+    (default: a child of ``rng``'s seed, which does not move ``rng``); every person's height
+    and radius come back resolved (module docstring).
     """
     rz = scenario.randomize
     x0, x1, y0, y1 = scenario.bounds
@@ -514,4 +563,12 @@ def jitter(scenario: Scenario, rng: np.random.Generator) -> Scenario:
         path = tuple(replace(w, speed_mps=None if w.speed_mps is None else w.speed_mps * factor) for w in path)
         delay = float(rng.uniform(0.0, rz.start_delay_s)) if rz.start_delay_s > 0 else 0.0
         people.append(replace(p, start=start, path=path, speed_mps=p.speed_mps * factor, start_delay_s=delay))
-    return replace(scenario, people=tuple(people))
+    drawn: list[float | None] = [None] * len(people)
+    if rz.body_height_m is not None:
+        brng = body_rng if body_rng is not None else rng.spawn(1)[0]
+        drawn = [float(v) for v in brng.uniform(rz.body_height_m[0], rz.body_height_m[1], size=len(people))]
+    sized = []
+    for p, h_drawn in zip(people, drawn, strict=True):
+        h, r = resolve_size(p.height_m if p.height_m is not None else h_drawn, p.radius_m)
+        sized.append(replace(p, height_m=h, radius_m=r))
+    return replace(scenario, people=tuple(sized))

@@ -12,18 +12,26 @@ Faults (``sim/faults.py``, given as ``faults=``) act here: before each step on t
 the odometry, at each sample on the scan or the oracle sample, and on every frame the tree
 reads. In oracle mode a frame's ``points_t`` is the oracle sample's time, so a stalled
 "tracker" makes the frame stale as a stalled LiDAR does.
+
+Bodies (sim/bodies.py): each person's height and shoulder half-width are
+``people.height_m`` / ``people.radius_m`` (arrays in ``ids`` order; also each
+``scenario.people[i].height_m`` / ``radius_m``, resolved by ``jitter``), and
+``people.bodies(idx)`` gives their current gait state for posing. The LiDAR's closed-form
+caster poses walking bodies (legs and arms swing); Bullet's shapes, which contacts (the
+collision metrics) are tested on, are each person's body at rest.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from bt_companion.io import SensorExtrinsic, SensorFrame, sensor_pose_in_odom
 from bt_companion.model import RobotState, Track
+from bt_companion.sim.bodies import MAX_SWING_RAD, Bodies
 from bt_companion.sim.faults import EpisodeFaults, FaultPlan
 from bt_companion.sim.lidar import Lidar, LidarConfig
 from bt_companion.sim.metrics import EpisodeMetrics
@@ -31,7 +39,7 @@ from bt_companion.sim.oracle import OracleConfig, OracleTracker
 from bt_companion.sim.people import People, SocialForceParams
 from bt_companion.sim.robot import BaseLimits, Robot
 from bt_companion.sim.scenario import COMPANION, Scenario, jitter
-from bt_companion.sim.world import PERSON_RADIUS_M, ROBOT_RADIUS_M, World
+from bt_companion.sim.world import ROBOT_RADIUS_M, World
 
 PERCEPTION_MODES = ("lidar", "oracle")
 ZERO_COMMAND = 1e-3  # |v| below this (m/s, rad/s) is a zero command
@@ -60,8 +68,10 @@ class Simulation:
             raise ValueError(f"perception must be one of {PERCEPTION_MODES}, got {self.config.perception!r}")
         self.seed = seed
         self.nominal = scenario
-        streams = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(4)]
-        self.scenario = jitter(scenario, streams[0])
+        # 0 jitter, 1 range noise, 2 oracle, 3 odometry; 4 body heights, 5 LiDAR dropout (spawned after the
+        # first four, which stay what they were: SeedSequence children are numbered)
+        streams = [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(6)]
+        self.scenario = jitter(scenario, streams[0], body_rng=streams[4])
         sc = self.scenario
         self.ids = [p.id for p in sc.people]
         self.world = World(sc, self.ids, gui=self.config.gui)
@@ -70,7 +80,16 @@ class Simulation:
         limits = BaseLimits(max_speed_mps=rs.max_speed_mps, max_accel_mps2=rs.max_accel_mps2,
                             max_yaw_rate_rps=rs.max_yaw_rate_rps)
         self.robot = Robot(rs.start, limits, rs.odom_noise, streams[3])
-        self.lidar = Lidar(self.world, self.config.lidar, streams[1]) if self.config.perception == "lidar" else None
+        lidar_cfg = self.config.lidar
+        if sc.randomize.lidar_dropout > 0.0:  # the scenario's dropout replaces the config's
+            lidar_cfg = replace(lidar_cfg, dropout=sc.randomize.lidar_dropout)
+        self.lidar = Lidar(self.world, lidar_cfg, streams[1], dropout_rng=streams[5]) \
+            if self.config.perception == "lidar" else None
+        # how far each body can reach out from its centre, limbs at full swing: the contact prefilter
+        n = len(self.ids)
+        swung = Bodies(self.people.height_m, self.people.radius_m, np.full(n, 0.5 * math.pi),
+                       np.full(n, MAX_SWING_RAD))
+        self.person_reach_m = np.maximum(swung.parts().reach(), swung.at_rest().parts().reach())
         self.oracle = OracleTracker(self.ids, self.config.oracle, streams[2])
         self.metrics = EpisodeMetrics()
         self.metrics.newcomers = frozenset(f"person{e.person}" for e in sc.events
@@ -189,7 +208,7 @@ class Simulation:
         if len(idx) == 0:
             return set()
         d = np.linalg.norm(pp.pos[idx] - np.array([self.robot.x, self.robot.y])[None, :], axis=1)
-        near = idx[d < ROBOT_RADIUS_M + PERSON_RADIUS_M + 0.05]
+        near = idx[d < ROBOT_RADIUS_M + self.person_reach_m[idx] + 0.05]
         if len(near) == 0:
             return set()
         bodies = [self.world.person_bodies[self.ids[i]] for i in near]
@@ -216,7 +235,8 @@ class Simulation:
             present = np.nonzero(pp.present)[0]
             points = self.lidar.scan(sx, sy, ext.z, self.robot.yaw + ext.yaw, self.scan_count, pp.pos[present],
                                      pp.yaw[present],  # as _place_people placed the bodies
-                                     [self.world.person_bodies[self.ids[i]] for i in present])
+                                     [self.world.person_bodies[self.ids[i]] for i in present],
+                                     bodies=pp.bodies(present))
             if self.faults is not None:
                 points = self.faults.scan(points, self.t)
             if points is not None:  # None: a missing scan (a fault); the last one stays, with its stamp

@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import pybullet as pb
 
+from bt_companion.sim.bodies import BodyParts, body_parts, resolve_size
 from bt_companion.sim.scenario import BoxObstacle, CylinderObstacle, Scenario
 
 # An AgileX Scout Mini is about 0.61 m long, 0.58 m wide and 0.25 m tall (without payload).
@@ -28,35 +29,43 @@ ROBOT_HEIGHT_M = 0.30
 ROBOT_CLEARANCE_M = 0.02
 ROBOT_RADIUS_M = 0.5 * math.hypot(ROBOT_LENGTH_M, ROBOT_WIDTH_M)  # bounding circle, 0.42 m
 
-# People: shoulders 0.45 m wide, about 0.26 m deep, 1.73 m tall, built from primitives: two legs
-# and two torso halves (upright capsules side by side, so the torso's cross-section is a
-# 0.45 x 0.26 m rounded oblong, not a circle) and a head. A scan of a person shows legs below
-# the hips and a torso above, as on a real LiDAR. Primitives, not a convex hull: pybullet's
-# ray test against a 96-vertex hull costs ~6.5 us a ray, against these ~3.5 us.
-PERSON_SHOULDER_M = 0.45
-PERSON_DEPTH_M = 0.26
-PERSON_HEIGHT_M = 1.73
-PERSON_RADIUS_M = 0.5 * PERSON_SHOULDER_M  # bounding circle for culling and quick tests
-# (radius, cylinder length, (x, y, z) centre) of each upright capsule, then the head sphere
-_PERSON_CAPSULES = (
-    (0.085, 0.70, (0.0, 0.10, 0.435)),   # legs: z 0.0 .. 0.87
-    (0.085, 0.70, (0.0, -0.10, 0.435)),
-    (0.13, 0.36, (0.0, 0.095, 1.16)),    # torso halves: z 0.85 .. 1.47, 0.45 m across
-    (0.13, 0.36, (0.0, -0.095, 1.16)),
-)
-_PERSON_HEAD = (0.105, (0.0, 0.0, 1.625))  # z up to 1.73
-# The same primitives as (radius, x, y, z_low, z_high) of each one's core segment in the body
-# frame (a sphere's segment is a point), for the LiDAR's per-primitive culling: a ray that
-# passes farther than the radius from every core segment cannot hit the body.
-PERSON_PRIMITIVES: tuple[tuple[float, float, float, float, float], ...] = (
-    *((r, pos[0], pos[1], pos[2] - 0.5 * ln, pos[2] + 0.5 * ln) for r, ln, pos in _PERSON_CAPSULES),
-    (_PERSON_HEAD[0], _PERSON_HEAD[1][0], _PERSON_HEAD[1][1], _PERSON_HEAD[1][2], _PERSON_HEAD[1][2]),
-)
+# People: bodies of their own size (scenario ``height_m``/``radius_m``), made of capsules and a
+# head sphere: legs, two torso halves (a rounded oblong cross-section), shoulders, arms
+# (sim/bodies.py). Primitives, not a convex hull: pybullet's ray test against a 96-vertex hull
+# costs ~6.5 us a ray, against these ~3.5 us. Bullet's shapes are fixed, so they have the rest
+# pose (standing, arms down); the closed-form LiDAR caster swings the limbs of walking people.
 _PARK_Z = -50.0  # where absent people wait, below the ground, out of every ray's way
 
 
 def _quat_yaw(yaw: float) -> tuple[float, float, float, float]:
     return (0.0, 0.0, math.sin(0.5 * yaw), math.cos(0.5 * yaw))
+
+
+def _quat_z_to(d: np.ndarray) -> list[float]:
+    """The rotation (x, y, z, w) that turns the z axis (a Bullet capsule's) onto the unit vector d."""
+    axis = np.array([-d[1], d[0], 0.0])  # z x d
+    sin_a, cos_a = float(np.linalg.norm(axis)), float(d[2])
+    if sin_a < 1e-12:
+        return [0.0, 0.0, 0.0, 1.0] if cos_a > 0 else [1.0, 0.0, 0.0, 0.0]
+    half = 0.5 * math.atan2(sin_a, cos_a)
+    axis = axis / sin_a * math.sin(half)
+    return [float(axis[0]), float(axis[1]), float(axis[2]), math.cos(half)]
+
+
+def person_shape_args(parts: BodyParts, i: int) -> dict[str, list]:
+    """``createCollisionShapeArray`` arguments for body i of ``parts``: a capsule per part (a sphere for the head)."""
+    types, radii, lengths, positions, orientations = [], [], [], [], []
+    for k in range(parts.radius.shape[1]):
+        a = np.array([parts.ax[i, k], parts.ay[i, k], parts.az[i, k]])
+        b = np.array([parts.bx[i, k], parts.by[i, k], parts.bz[i, k]])
+        length = float(np.linalg.norm(b - a))
+        types.append(pb.GEOM_CAPSULE if length > 0 else pb.GEOM_SPHERE)
+        radii.append(float(parts.radius[i, k]))
+        lengths.append(length)
+        positions.append([float(v) for v in 0.5 * (a + b)])
+        orientations.append(_quat_z_to((b - a) / length) if length > 0 else [0.0, 0.0, 0.0, 1.0])
+    return {"shapeTypes": types, "radii": radii, "lengths": lengths, "collisionFramePositions": positions,
+            "collisionFrameOrientations": orientations}
 
 
 @dataclass(frozen=True)
@@ -167,16 +176,19 @@ class World:
         self.robot_body = pb.createMultiBody(0, robot_shape, physicsClientId=c)
         self.robot_pose = (0.0, 0.0, 0.0)  # as set_robot_pose last placed the body
 
-        caps = list(_PERSON_CAPSULES)
-        person_shape = pb.createCollisionShapeArray(
-            shapeTypes=[pb.GEOM_CAPSULE] * len(caps) + [pb.GEOM_SPHERE],
-            radii=[r for r, _, _ in caps] + [_PERSON_HEAD[0]],
-            lengths=[ln for _, ln, _ in caps] + [0.0],
-            collisionFramePositions=[list(pos) for _, _, pos in caps] + [list(_PERSON_HEAD[1])],
-            physicsClientId=c)
+        # each person's shape at their size, in the rest pose; one shape per distinct size
+        specs = {p.id: p for p in scenario.people}
+        sizes = [resolve_size(specs[pid].height_m, specs[pid].radius_m) if pid in specs else resolve_size(None, None)
+                 for pid in person_ids]
+        n = len(sizes)
+        rest = body_parts(np.array([h for h, _ in sizes]).reshape(n), np.array([r for _, r in sizes]).reshape(n),
+                          np.zeros(n), np.zeros(n))
+        shapes: dict[tuple[float, float], int] = {}
         self.person_bodies: dict[int, int] = {}
-        for pid in person_ids:
-            self.person_bodies[pid] = pb.createMultiBody(0, person_shape, basePosition=[0, 0, _PARK_Z],
+        for i, pid in enumerate(person_ids):
+            if sizes[i] not in shapes:
+                shapes[sizes[i]] = pb.createCollisionShapeArray(**person_shape_args(rest, i), physicsClientId=c)
+            self.person_bodies[pid] = pb.createMultiBody(0, shapes[sizes[i]], basePosition=[0, 0, _PARK_Z],
                                                          physicsClientId=c)
         self._parked: dict[int, bool] = dict.fromkeys(person_ids, True)
         self.body_names: dict[int, str] = {b: "wall" for b in self.static_bodies[:4]}

@@ -11,7 +11,7 @@ import pytest
 from bt_companion.sim.lidar import Lidar, LidarConfig
 from bt_companion.sim.scenario import parse_scenario
 from bt_companion.sim.simulation import SimConfig, Simulation
-from bt_companion.sim.world import PERSON_PRIMITIVES, ROBOT_LENGTH_M, ROBOT_WIDTH_M
+from bt_companion.sim.world import ROBOT_LENGTH_M, ROBOT_WIDTH_M
 
 SCENE = """\
 format: bt_companion.scenario/1
@@ -28,10 +28,30 @@ obstacles:
 """
 
 
+# bodies of different sizes, standing (Bullet's shapes have the rest pose): a child, a tall broad
+# adult, a slight one beside the pillar
+SIZED_SCENE = SCENE.replace(
+    "path: [[3.0, 0.0]], group: companion}", "path: [[3.0, 0.0]], group: companion, height_m: 1.1}").replace(
+    "path: [[-2.0, 4.0]]}", "path: [[-2.0, 4.0]], height_m: 2.05, radius_m: 0.3}\n"
+    "  - {id: 3, start: [-3.2, -2.0], speed_mps: 1.0, path: [[-3.2, -2.0]], height_m: 1.6, radius_m: 0.17}")
+
+
+def _make_sim(text: str) -> Simulation:
+    return Simulation(parse_scenario(text, "lidar.yaml"), seed=0,
+                      config=SimConfig(perception="lidar", lidar=LidarConfig(points=20000)))
+
+
 @pytest.fixture
 def sim():
-    s = Simulation(parse_scenario(SCENE, "lidar.yaml"), seed=0,
-                   config=SimConfig(perception="lidar", lidar=LidarConfig(points=20000)))
+    s = _make_sim(SCENE)
+    yield s
+    s.close()
+
+
+@pytest.fixture(params=["standard", "sized"])
+def any_sim(request):
+    """The scene with standard bodies, and with bodies of several sizes."""
+    s = _make_sim(SCENE if request.param == "standard" else SIZED_SCENE)
     yield s
     s.close()
 
@@ -104,8 +124,9 @@ def test_point_count_and_scan_rate():
 
 
 @pytest.mark.parametrize("sensor_z", [0.4, 0.25])  # 0.25: a mount inside the robot's body, whose rays can hit it
-def test_exact_culling_of_body_parts_changes_no_point(sim, sensor_z):
+def test_exact_culling_of_body_parts_changes_no_point(any_sim, sensor_z):
     """Step 4 (people's parts, obstacles' real shapes, the robot) casts fewer rays, the same cloud to the bit."""
+    sim = any_sim
     pp = sim.people
     cast_cyl = cast_exact = 0
     # beside the person, near the box and the pillar, by a wall, in the open; facing all ways
@@ -114,8 +135,10 @@ def test_exact_culling_of_body_parts_changes_no_point(sim, sensor_z):
         cyl = Lidar(sim.world, replace(sim.lidar.config, caster="bullet"), np.random.default_rng(k))
         exact = Lidar(sim.world, replace(sim.lidar.config, caster="bullet"), np.random.default_rng(k))
         sim.world.set_robot_pose(x, y, yaw)
-        args = (x, y, sensor_z, yaw, k, pp.pos[pp.present])
-        a, b = cyl.scan(*args), exact.scan(*args, pp.yaw[pp.present])
+        present = np.nonzero(pp.present)[0]
+        args = (x, y, sensor_z, yaw, k, pp.pos[present])
+        bodies = pp.bodies(present)
+        a, b = cyl.scan(*args, bodies=bodies), exact.scan(*args, pp.yaw[present], bodies=bodies)
         assert a.shape == b.shape and np.array_equal(a, b)
         assert np.array_equal(cyl.last_bodies, exact.last_bodies)
         cast_cyl += cyl.last_cast
@@ -129,12 +152,21 @@ def _surface_gap(sim: Simulation, point: np.ndarray, body: int) -> float:
     world, pp = sim.world, sim.people
     names = world.body_names
     name = names[body]
-    if name.startswith("person"):
+    if name.startswith("person"):  # Bullet's body: the person's parts at rest
         i = sim.ids.index(int(name[len("person"):]))
+        parts = pp.bodies([i]).at_rest().parts()
         c, s = math.cos(pp.yaw[i]), math.sin(pp.yaw[i])
         px, py = pp.pos[i]
-        return min(abs(math.dist(point, (px + c * ox - s * oy, py + s * ox + c * oy, min(max(point[2], lo), hi))) - r)
-                   for r, ox, oy, lo, hi in PERSON_PRIMITIVES)
+        gaps = []
+        for k in range(parts.radius.shape[1]):
+            a = np.array([px + c * parts.ax[0, k] - s * parts.ay[0, k], py + s * parts.ax[0, k] + c * parts.ay[0, k],
+                          parts.az[0, k]])
+            b = np.array([px + c * parts.bx[0, k] - s * parts.by[0, k], py + s * parts.bx[0, k] + c * parts.by[0, k],
+                          parts.bz[0, k]])
+            e = b - a
+            t = 0.0 if not e.any() else float(np.clip((point - a) @ e / (e @ e), 0.0, 1.0))
+            gaps.append(abs(float(np.linalg.norm(point - a - t * e)) - float(parts.radius[0, k])))
+        return min(gaps)
     if name.startswith("obstacle"):
         ob = sim.scenario.obstacles[int(name[len("obstacle"):])]
         if hasattr(ob, "radius"):  # an upright cylinder: distance to its side, or to its top
@@ -148,7 +180,7 @@ def _surface_gap(sim: Simulation, point: np.ndarray, body: int) -> float:
 
 
 @pytest.mark.parametrize("sensor_z", [0.4, 0.25])
-def test_analytic_caster_agrees_with_bullet(sim, sensor_z):
+def test_analytic_caster_agrees_with_bullet(any_sim, sensor_z):
     """The closed-form caster returns the rays Bullet returns, from the same bodies, to Bullet's ~1 mm.
 
     Bullet's convex cast stops short of a surface by about a millimetre, by more on a ray that
@@ -156,8 +188,11 @@ def test_analytic_caster_agrees_with_bullet(sim, sensor_z):
     millimetre of a body. Rays whose returns differ more than 2 mm (about 1 in 200) must be
     such grazing rays: the point Bullet returns lies within 2 mm of the exact surface. The
     other way round, a ray that grazes an edge may miss in Bullet and hit here: rarer still.
+    Standing people (Bullet's shapes are at rest), of the standard size and of several sizes.
     """
+    sim = any_sim
     pp = sim.people
+    assert not pp.bodies().swing.any()
     present = np.nonzero(pp.present)[0]
     bodies = [sim.world.person_bodies[sim.ids[i]] for i in present]
     n_returns = n_grazing = n_only_fast = 0
@@ -167,7 +202,7 @@ def test_analytic_caster_agrees_with_bullet(sim, sensor_z):
         ref = Lidar(sim.world, replace(sim.lidar.config, caster="bullet"), np.random.default_rng(k))
         fast = Lidar(sim.world, replace(sim.lidar.config, caster="analytic"), np.random.default_rng(k))
         args = (x, y, sensor_z, yaw, k, pp.pos[present], pp.yaw[present], bodies)
-        a, b = ref.scan(*args), fast.scan(*args)
+        a, b = ref.scan(*args, bodies=pp.bodies(present)), fast.scan(*args, bodies=pp.bodies(present))
         n_only_fast += len(np.setdiff1d(fast.last_rays, ref.last_rays))
         _, ia, ib = np.intersect1d(ref.last_rays, fast.last_rays, return_indices=True)
         ra = np.linalg.norm(a[ia].astype(float), axis=1) - ref.last_noise[ia]  # noiseless ranges
@@ -183,3 +218,23 @@ def test_analytic_caster_agrees_with_bullet(sim, sensor_z):
         n_returns += len(ref.last_rays)
         n_grazing += len(suspects)
     assert n_returns > 20000 and n_grazing < 0.01 * n_returns and n_only_fast < 0.0005 * n_returns
+
+
+def test_sized_bodies_show_their_size_in_both_casters(any_sim):
+    """Each person's returns reach about their height and no higher, with Bullet's shapes as with the closed form."""
+    sim = any_sim
+    pp = sim.people
+    present = np.nonzero(pp.present)[0]
+    bodies = [sim.world.person_bodies[sim.ids[i]] for i in present]
+    for caster in ("analytic", "bullet"):
+        tops = {i: 0.0 for i in present}
+        for k, (x, y, yaw) in enumerate([(0.0, 0.0, 0.3), (0.5, 1.5, 2.0), (-6.0, -1.0, -0.3), (-5.0, 3.0, 0.0)]):
+            sim.world.set_robot_pose(x, y, yaw)
+            lidar = Lidar(sim.world, replace(sim.lidar.config, caster=caster), np.random.default_rng(k))
+            pts = lidar.scan(x, y, 0.4, yaw, k, pp.pos[present], pp.yaw[present], bodies, bodies=pp.bodies(present))
+            for i, b in zip(present, bodies, strict=True):
+                on = lidar.last_bodies == b
+                if on.any():
+                    tops[i] = max(tops[i], float(pts[on, 2].max()) + 0.4)
+        for i in present:
+            assert pp.height_m[i] - 0.12 < tops[i] < pp.height_m[i] + 0.06, (caster, i, tops[i], pp.height_m[i])

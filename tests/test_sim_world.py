@@ -170,3 +170,50 @@ def test_odometry_noise_drifts_odom_but_tracks_stay_consistent_with_it():
         c, s = math.cos(state.yaw), math.sin(state.yaw)
         odom_body = [c * odom_rel[0] + s * odom_rel[1], -s * odom_rel[0] + c * odom_rel[1]]
         assert np.allclose(true_body, odom_body, atol=0.25)
+
+
+def test_bullet_bodies_have_each_persons_size():
+    """Rays against Bullet's shapes: the head's top at the person's height, the arms' outer edge at the radius."""
+    import pybullet as pb
+
+    people = "\n".join([
+        "  - {id: 1, start: [0.0, 0.0], speed_mps: 1.0, path: [[0.0, 0.0]], group: companion, height_m: 1.1}",
+        "  - {id: 2, start: [0.0, 3.0], speed_mps: 1.0, path: [[0.0, 3.0]], height_m: 2.1, radius_m: 0.32}",
+        "  - {id: 3, start: [8.0, 0.0], speed_mps: 1.0, path: [[8.0, 0.0]]}"])
+    with Simulation(scenario(people), seed=0) as sim:
+        pp = sim.people
+        for i, pid in enumerate(sim.ids):
+            x, y = pp.pos[i]
+            c = sim.world.client
+            down = pb.rayTest([x, y, 3.0], [x, y, 0.0], physicsClientId=c)[0]
+            assert down[0] == sim.world.person_bodies[pid]
+            assert down[3][2] == pytest.approx(pp.height_m[i], abs=2e-3)
+            # across the body at the height of the hanging arms (their outer edge is the half-width)
+            yaw = pp.yaw[i]
+            side = np.array([-math.sin(yaw), math.cos(yaw)])
+            z = 0.6 * pp.height_m[i]
+            start = np.array([x, y]) + 1.5 * side
+            hit = pb.rayTest([*start, z], [x, y, z], physicsClientId=c)[0]
+            assert hit[0] == sim.world.person_bodies[pid]
+            assert math.dist(hit[3][:2], (x, y)) == pytest.approx(pp.radius_m[i], abs=3e-3)
+        assert pp.height_m.tolist() == [1.1, 2.1, 1.73]
+
+
+def test_broad_people_keep_more_room_and_the_standard_body_walks_as_before():
+    rows = [(0.8, 1.0), (0.0, 1.25), (-0.8, 1.1)]
+
+    def spacing(extra: str) -> float:
+        people = "\n".join(f"  - {{id: {i}, start: [0.0, {y}], speed_mps: {v}, path: [[25, {y}]], group: companion"
+                           f"{extra}}}" for i, (y, v) in enumerate(rows, start=1))
+        with Simulation(scenario(people, duration=30), seed=0) as sim:
+            gaps = []
+            for t in np.arange(2.0, 12.0, 0.5):
+                sim.advance_to(t)
+                pos = sim.people.pos
+                gaps.append(np.linalg.norm(pos[:, None] - pos[None], axis=2)[np.triu_indices(3, 1)].min())
+            return float(np.mean(gaps))
+
+    standard, explicit, broad, slight = spacing(""), spacing(", radius_m: 0.225, height_m: 1.73"), \
+        spacing(", radius_m: 0.4"), spacing(", radius_m: 0.12")
+    assert explicit == standard  # the default body, given or not, to the bit
+    assert slight < standard < broad

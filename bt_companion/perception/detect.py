@@ -42,6 +42,7 @@ alone.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 from dataclasses import dataclass, fields, replace
 from typing import Any
 
@@ -51,12 +52,32 @@ from scipy.spatial import cKDTree
 
 from bt_companion.arrays import column_min, finite_rows_mask
 from bt_companion.model import Pose2D
+from bt_companion.perception.shape import ScanMemory, ShadowTest, head_step_evidence, logistic, top_in_view
 from bt_companion.perception.types import Detection, DetectionResult
 from bt_companion.settings import check_settings, setting
 
 # Over-head wall evidence starts this far under the tallest head allowed: a head's own top
 # returns (the scan ring that grazes the crown) stay below it, a wall's continue above.
 WALL_SUPPORT_MARGIN_M = 0.04
+
+
+@dataclass(frozen=True)
+class Proposals:
+    """The person-sized pieces of one scan, before anyone has judged their shape.
+
+    ``points`` are the preprocessed band points in odom (z above ground), ``pieces`` index
+    arrays into them, one a piece. The private fields let ``obstacle_layer`` rebuild the
+    obstacle cells without the accepted pieces.
+    """
+
+    points: np.ndarray
+    pieces: tuple[np.ndarray, ...]
+    sensor_xy: np.ndarray
+    sensor_z_m: float
+    weights: np.ndarray | None = None  # raw returns per kept point (its voxel's count); None: one each
+    _cells: np.ndarray | None = None
+    _occupied: np.ndarray | None = None
+    _origin: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -76,22 +97,35 @@ class DetectorConfig:
     person_max_width_m: float = setting(0.75, "one person's largest horizontal extent")
     person_max_width_near_m: float = setting(0.52, "... when the head is out of view (sim bodies: 0.45 m)")
     person_min_width_m: float = setting(0.05, "one person's smallest horizontal extent")
-    person_max_top_m: float = setting(1.82, "taller than this is not a person (the sim: people 1.75, walls 2.0)",
+    person_width_per_height: float = setting(0.3, "a body's upper half is at most this wide per metre of height ...",
+                                             above=0.0)
+    person_width_slack_m: float = setting(0.1, "... plus this (swinging arms, range noise)", minimum=0.0)
+    person_max_top_m: float = setting(2.15, "taller than this is not a person (bodies up to 2.1 m, 2 cm noise)",
                                       minimum=1.0, maximum=2.5)
-    wall_support_z_m: float = setting(1.78, "returns above this (over any head) are evidence of a wall")
-    person_min_top_m: float = setting(1.3, "a fully visible person reaches this high (sim obstacles: 1.2)")
+    wall_support_z_m: float = setting(2.11, "returns above this (over any head) are evidence of a wall")
+    person_min_top_m: float = setting(0.95, "a fully visible person reaches this high (children from 1.0 m)")
     person_max_bottom_m: float = setting(0.9, "a person's cluster reaches down at least to here")
     person_min_span_m: float = setting(0.3, "vertical extent of a person's points")
     fov_up_deg: float = setting(52.0, "sensor's upper field-of-view limit")
     top_margin_m: float = setting(0.08, "slack under the field-of-view top in the height gate")
     split_separation_m: float = setting(0.4, "density peaks closer than this are one person")
-    person_min_separation_m: float = setting(0.3, "two detections closer than this are one person")
+    person_min_separation_m: float = setting(0.4, "two detections closer than this are one person (a split body)")
     split_smoothing_m: float = setting(0.08, "Gaussian sigma of the density used for splitting")
     body_half_width_m: float = setting(0.19, "body ellipse: half the shoulder-to-shoulder width (mean over height)")
     body_half_depth_m: float = setting(0.12, "body ellipse: half the chest-to-back depth")
     person_min_thickness_m: float = setting(0.012, "a body's visible arc is curved; a wall stretch is flat")
     wall_max_residual_m: float = setting(0.025, "a long component this close to a line is a wall (2 cm noise)")
     wall_min_length_m: float = setting(1.2, "a straight component at least this long is a wall")
+    head_width_min: float = setting(0.3, "a person's head is at least this wide for the torso under it (frontal)",
+                                    above=0.0, maximum=0.95)
+    head_width_max: float = setting(0.8, "... and at most this wide (side on: a head is nearly as deep as a chest)",
+                                    above=0.0, maximum=0.95)
+    min_head_returns: float = setting(2.0, "shape evidence only where a head would get this many returns",
+                                      minimum=0.0)
+    memory_scans: int = setting(10, "past scans a static piece's shape is judged on as well (0: this scan only)",
+                                minimum=0)
+    min_person_score: float = setting(0.05, "pieces judged less likely a person than this are obstacles",
+                                      minimum=0.0, maximum=0.5)
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> DetectorConfig:
@@ -106,6 +140,9 @@ class DetectorConfig:
         check_settings(self)
         if self.cell_m <= 0 or self.max_range_m <= self.min_range_m:
             raise ValueError("detector needs cell_m > 0 and max_range_m > min_range_m")
+        if self.head_width_min > self.head_width_max:
+            raise ValueError(f"detector head_width_min ({self.head_width_min}) must not exceed head_width_max "
+                             f"({self.head_width_max})")
 
 
 def finite_rows(points: np.ndarray) -> np.ndarray:
@@ -183,32 +220,40 @@ def _major_extent(xy: np.ndarray) -> tuple[float, np.ndarray]:
     return float(along.max() - along.min()), axis
 
 
-class _TallPoints:
-    """Returns above person height, indexed, to recognise wall fragments between them.
+class _LineSupport:
+    """All band returns of a scan, indexed, to recognise the fragments of a wall or a box face.
 
-    Far from the sensor the beams are sparse, and a stretch of wall can miss the band
-    above person height; cut from the tall cells around it, such a stretch looks like a
-    person-sized cluster. It is told apart by lying on the line of the tall wall returns
-    beside it, where any person stands at least a body's depth in front of that line.
+    A wall seen between people, or far away where the beams are sparse, falls apart into
+    person-sized pieces, as tall as a person and as wide. Such a piece is told apart by
+    lying on the straight run of returns beside it (the rest of the wall); a person
+    standing at a wall stands at least a body's depth in front of that line, and a row
+    of people side by side is not straight to the range noise (bodies are curved).
     """
 
     def __init__(self, xy: np.ndarray) -> None:
         self.xy = xy
-        self.tree = cKDTree(xy)
+        self._tree: cKDTree | None = None  # built on the first flat piece: most scans have few
 
-    def continues_line(self, piece_xy: np.ndarray, sensor_xy: np.ndarray, max_offset_m: float = 0.06) -> bool:
-        """Whether ``piece_xy`` lies on the straight run of wall returns around it."""
-        centre = piece_xy.mean(axis=0)
+    def continues_line(self, piece: np.ndarray, sensor_xy: np.ndarray, max_offset_m: float = 0.06,
+                       max_residual_m: float = 0.03) -> bool:
+        """Whether the points ``piece`` (indices) lie on a straight run of other returns around them."""
+        piece_xy = self.xy[piece]
+        mean_p, _, minor_p, _ = _pca2(piece_xy)
+        if minor_p > max_residual_m:
+            return False  # the piece itself is curved: a body, not a flat stretch
         # far away the beams are sparse: look wider for support
-        radius_m = max(0.8, 0.1 * float(np.hypot(*(centre - sensor_xy))))
-        near = self.tree.query_ball_point(centre, radius_m)
-        if len(near) < 4:
+        radius_m = max(0.8, 0.1 * float(np.hypot(*(mean_p - sensor_xy))))
+        if self._tree is None:
+            self._tree = cKDTree(self.xy)
+        near = np.setdiff1d(np.asarray(self._tree.query_ball_point(mean_p, radius_m), dtype=np.int64), piece,
+                            assume_unique=True)
+        if near.shape[0] < 4:
             return False
         local = self.xy[near]
         mean = local.mean(axis=0)
         evals, evecs = np.linalg.eigh(np.cov((local - mean).T))
-        if math.sqrt(max(float(evals[0]), 0.0)) > 0.05:
-            return False  # not a straight stretch (a corner, a cluster of poles)
+        if math.sqrt(max(float(evals[0]), 0.0)) > max_residual_m:
+            return False  # not a straight stretch (a corner, people, a cluster of poles)
         normal = evecs[:, 0]
         return float(np.abs((piece_xy - mean) @ normal).mean()) < max_offset_m
 
@@ -220,34 +265,86 @@ class ClassicalDetector:
 
     def __init__(self, config: DetectorConfig | None = None) -> None:
         self.config = config or DetectorConfig()
+        self.memory = ScanMemory(self.config.memory_scans, self.config.cell_m)
+
+    def reset(self) -> None:
+        """Forget the remembered scans (a new run, or the robot was carried elsewhere)."""
+        self.memory.reset()
 
     # -- public --------------------------------------------------------------------
     def detect(self, points: np.ndarray, sensor: Pose2D, sensor_z_m: float = 0.4) -> DetectionResult:
         """Detect people in an odom cloud (z above ground); NaN/inf rows and empty clouds are fine."""
+        props = self.proposals(points, sensor, sensor_z_m)
         cfg = self.config
-        pts = self.preprocess(points, sensor)
+        accepted: list[int] = []
+        detections: list[Detection] = []
+        gated: list[tuple[int, Detection]] = []
+        for i, piece in enumerate(props.pieces):
+            det = self._gate_and_centre(props.points[piece], props.sensor_xy, props.sensor_z_m)
+            if det is not None:
+                gated.append((i, det))
+        if gated:
+            shadows = ShadowTest(props.points, props.sensor_xy, props.sensor_z_m)
+            weights = props.weights if props.weights is not None else np.ones(props.points.shape[0])
+            clear_masks = [shadows.unshadowed(props.points[props.pieces[i]]) for i, _ in gated]
+            clear_idx = [props.pieces[i][m] for (i, _), m in zip(gated, clear_masks, strict=True)]
+            remembered = self.memory.around_many([props.points[c] for c in clear_idx],
+                                                 [weights[c] for c in clear_idx])
+        for (i, det), mask, (clear, clear_w) in zip(gated, clear_masks if gated else [], remembered if gated else [],
+                                                    strict=True):
+            llr = 0.0
+            if clear.shape[0] >= cfg.min_points and top_in_view(clear, props.sensor_xy, props.sensor_z_m,
+                                                                 cfg.fov_up_deg, cfg.top_margin_m):
+                rng = math.hypot(det.x - props.sensor_xy[0], det.y - props.sensor_xy[1])
+                llr = head_step_evidence(clear[:, 2], rng, props.sensor_z_m,
+                                         (cfg.head_width_min, cfg.head_width_max), cfg.min_head_returns, clear_w)
+            score = logistic(llr)
+            det = replace(det, score=score, hidden_frac=1.0 - float(mask.mean()))
+            if score < cfg.min_person_score:
+                continue  # plainly not shaped like a person: an obstacle
+            detections.append(det)
+            if score >= 0.5:
+                accepted.append(i)
+        self.memory.add(props.points, props.weights)
+        return DetectionResult(detections=self.suppress_twins(detections),
+                               obstacles=self.obstacle_layer(props, accepted))
+
+    def proposals(self, points: np.ndarray, sensor: Pose2D, sensor_z_m: float = 0.4) -> Proposals:
+        """Person-sized pieces of a scan that pass the permissive gates, for a classifier to judge.
+
+        The gates here are the necessary ones (point count, bottom, top within the limits
+        of a body, not part of a wall); what is left to decide is whether a piece is shaped
+        like a person, which the classical gates and the learned detector do differently.
+        """
+        sxy = np.array([sensor.x, sensor.y], dtype=float)
+        pts, weights = self._preprocess(points, sensor)
         if pts.shape[0] == 0:
-            return DetectionResult(detections=(), obstacles=np.zeros((0, 2)))
+            return Proposals(points=pts, pieces=(), sensor_xy=sxy, sensor_z_m=sensor_z_m, weights=weights)
         labels, n_comp, cells, occupied, origin = self._components(pts)
         order = np.argsort(labels, kind="stable")
-        pts, cells = pts[order], cells[order]
+        pts, cells, weights = pts[order], cells[order], weights[order]
         bounds = np.searchsorted(labels[order], np.arange(n_comp + 2))
-        detections: list[Detection] = []
-        sxy = np.array([sensor.x, sensor.y])
-        tall_xy = pts[pts[:, 2] > cfg.wall_support_z_m, :2]
-        tall = _TallPoints(tall_xy) if tall_xy.shape[0] else None
+        support = _LineSupport(pts[:, :2])
+        pieces: list[np.ndarray] = []
         for comp in self._candidate_components(pts, bounds, n_comp, sxy, sensor_z_m):
             start = bounds[comp]
-            people, used = self._people_in_component(pts[start:bounds[comp + 1]], sxy, sensor_z_m, tall)
-            if people:
-                detections.extend(people)
-                person_cells = cells[start + used]
-                occupied[person_cells[:, 0], person_cells[:, 1]] = False
-        # The obstacle layer: every occupied cell that no accepted person stands in.
-        obstacles = (np.argwhere(occupied) + origin + 0.5) * cfg.cell_m
-        return DetectionResult(detections=self._suppress_twins(detections), obstacles=obstacles)
+            for piece in self._pieces_of_component(pts[start:bounds[comp + 1]]):
+                if not support.continues_line(piece + start, sxy):
+                    pieces.append(piece + start)
+        return Proposals(points=pts, pieces=tuple(pieces), sensor_xy=sxy, sensor_z_m=sensor_z_m, weights=weights,
+                         _cells=cells, _occupied=occupied, _origin=origin)
 
-    def _suppress_twins(self, detections: list[Detection]) -> tuple[Detection, ...]:
+    def obstacle_layer(self, proposals: Proposals, accepted: Sequence[int]) -> np.ndarray:
+        """Every occupied cell that no accepted piece stands in, (K, 2) cell centres in odom."""
+        if proposals._occupied is None or proposals._cells is None or proposals._origin is None:
+            return np.zeros((0, 2))
+        occupied = proposals._occupied.copy()
+        for i in accepted:
+            person_cells = proposals._cells[proposals.pieces[i]]
+            occupied[person_cells[:, 0], person_cells[:, 1]] = False
+        return (np.argwhere(occupied) + proposals._origin + 0.5) * self.config.cell_m
+
+    def suppress_twins(self, detections: Sequence[Detection]) -> tuple[Detection, ...]:
         """Drop the smaller of two detections closer than two bodies can stand.
 
         Splitting a partly hidden body can leave a sliver beside it; as a detection of its
@@ -293,12 +390,16 @@ class ClassicalDetector:
         With ``voxel_m`` > 0 one point per voxel is kept: a person a metre away returns
         thousands of points that say no more about where they stand than a few hundred.
         """
+        return self._preprocess(points, sensor)[0]
+
+    def _preprocess(self, points: np.ndarray, sensor: Pose2D) -> tuple[np.ndarray, np.ndarray]:
+        """``preprocess`` and, per kept point, how many returns its voxel held (the shape test counts those)."""
         cfg = self.config
         raw = np.asarray(points)
         if raw.ndim != 2 or raw.shape[1] < 3:
             raise ValueError(f"point cloud must be an (N, 3) array, got shape {raw.shape}")
         if raw.shape[0] == 0:
-            return np.zeros((0, 3))
+            return np.zeros((0, 3)), np.zeros(0)
         if cfg.ground == "plane":
             pts = finite_rows(raw).astype(np.float64)
             coef = fit_ground_plane(pts)
@@ -323,8 +424,10 @@ class ClassicalDetector:
             ks = key[o]
             first = np.ones(ks.shape[0], dtype=bool)
             first[1:] = ks[1:] != ks[:-1]
-            pts = pts[o[first]]
-        return pts
+            starts = np.flatnonzero(first)
+            counts = np.diff(np.append(starts, ks.shape[0])).astype(np.float64)
+            return pts[o[first]], counts
+        return pts, np.ones(pts.shape[0])
 
     # -- clustering ----------------------------------------------------------------
     def _components(self, pts: np.ndarray) -> tuple[np.ndarray, int, np.ndarray, np.ndarray, np.ndarray]:
@@ -354,33 +457,20 @@ class ClassicalDetector:
         lab, n = ndimage.label(grid, structure=np.ones((3, 3), dtype=bool))
         return lab[idx[:, 0], idx[:, 1]], int(n), idx, occupied, origin
 
-    def _people_in_component(
-        self, pts: np.ndarray, sensor_xy: np.ndarray, sensor_z_m: float, tall: _TallPoints | None
-    ) -> tuple[list[Detection], np.ndarray]:
-        """People in one component, and the indices (into ``pts``) of their points."""
+    def _pieces_of_component(self, pts: np.ndarray) -> list[np.ndarray]:
+        """One component cut into person-sized pieces (indices into ``pts``); walls give none."""
         cfg = self.config
-        none: tuple[list[Detection], np.ndarray] = ([], np.zeros(0, dtype=np.int64))
         if pts.shape[0] < cfg.min_points:
-            return none
+            return []
         xy = pts[:, :2]
         extent, axis = _major_extent(xy)
         if extent <= cfg.person_split_width_m:
             pieces = [np.arange(pts.shape[0])]
         else:
             if self._is_wall(xy):
-                return none
+                return []
             pieces = self._split(xy, extent, axis)
-        people: list[Detection] = []
-        used: list[np.ndarray] = []
-        for piece in pieces:
-            sub = pts[piece]
-            det = self._gate_and_centre(sub, sensor_xy, sensor_z_m)
-            if det is not None and tall is not None and tall.continues_line(sub[:, :2], sensor_xy):
-                det = None
-            if det is not None:
-                people.append(det)
-                used.append(piece)
-        return people, (np.concatenate(used) if used else none[1])
+        return [piece for piece in pieces if piece.shape[0] >= cfg.min_points]
 
     def _is_wall(self, xy: np.ndarray) -> bool:
         """A long, straight component: a wall or a box side, never a row of bodies (which curve)."""
@@ -466,6 +556,14 @@ class ClassicalDetector:
         max_width = cfg.person_max_width_m if head_in_view else cfg.person_max_width_near_m
         if width > max_width or width < cfg.person_min_width_m:
             return None
+        if top_in_view(pts, sensor_xy, sensor_z_m, cfg.fov_up_deg, cfg.top_margin_m):
+            # A body is about a quarter as wide as it is tall (children and tall adults alike);
+            # a bin, a pillar or a box face of a person's height is two or three times wider.
+            upper = xy[z >= 0.5 * top]
+            if upper.shape[0] >= 2:
+                span = (upper - upper.mean(axis=0)) @ axis
+                if float(span.max() - span.min()) > cfg.person_width_per_height * top + cfg.person_width_slack_m:
+                    return None
         cx, cy = self.centre(xy, sensor_xy, mean)
         score = min(1.0, n / (4.0 * cfg.min_points))
         return Detection(x=cx, y=cy, n_points=n, height_m=top, width_m=width, score=score)
@@ -497,4 +595,4 @@ class ClassicalDetector:
         return float(c[0]), float(c[1])
 
 
-__all__ = ["ClassicalDetector", "DetectorConfig", "finite_rows", "fit_ground_plane", "grid_cells"]
+__all__ = ["ClassicalDetector", "DetectorConfig", "Proposals", "finite_rows", "fit_ground_plane", "grid_cells"]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from pathlib import Path
 from typing import Any
 
 from bt_companion.errors import ConfigError
@@ -9,14 +10,22 @@ from bt_companion.perception.detect import ClassicalDetector, DetectorConfig
 from bt_companion.perception.types import Detector
 
 DETECTORS = ("classical", "learned")
+#: The shipped weights of the learned detector (trained by benchmarks/train_detector.py).
+WEIGHTS_FILE = "pointnet_people.pt"
 
 
-def make_detector(kind: str = "classical", weights: str | None = None, **params: Any) -> Detector:
-    """Return the detector ``kind``: ``classical`` (default) or ``learned`` (needs ``weights``).
+def default_weights_path() -> Path:
+    """The learned detector's shipped checkpoint, beside this module (``weights/``)."""
+    return Path(__file__).resolve().parent / "weights" / WEIGHTS_FILE
 
-    ``params`` go to the classical detector's DetectorConfig (the learned detector uses
-    them for its obstacle layer and crop). Bad names and values raise ConfigError, which the
-    CLI prints in one line.
+
+def make_detector(kind: str = "classical", weights: str | Path | None = None, **params: Any) -> Detector:
+    """Return the detector ``kind``: ``classical`` (default) or ``learned``.
+
+    ``learned`` loads ``weights`` when given, else the shipped ``default_weights_path()``.
+    ``params`` go to the classical detector's DetectorConfig (the learned detector's
+    proposals and obstacle layer use it too). Bad names and values, and a missing or
+    unreadable checkpoint, raise ConfigError, which the CLI prints in one line.
     """
     try:
         config = DetectorConfig.from_dict(params)
@@ -27,12 +36,10 @@ def make_detector(kind: str = "classical", weights: str | None = None, **params:
             raise ConfigError("detector 'classical' takes no weights; use detector 'learned' for weights")
         return ClassicalDetector(config)
     if kind == "learned":
-        if not weights:
-            raise ConfigError("detector 'learned' needs a weights path (a checkpoint from save_checkpoint)")
         from bt_companion.perception.learned import LearnedDetector  # torch is only needed here
 
-        return LearnedDetector.from_checkpoint(weights, obstacle_config=config)
+        return LearnedDetector.from_checkpoint(weights or default_weights_path(), detector_config=config)
     raise ConfigError(f"unknown detector {kind!r}; choose one of {list(DETECTORS)}")
 
 
-__all__ = ["DETECTORS", "make_detector"]
+__all__ = ["DETECTORS", "WEIGHTS_FILE", "default_weights_path", "make_detector"]

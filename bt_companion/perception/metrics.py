@@ -12,6 +12,11 @@ at 8.1 m is neither a false positive nor a miss.
 * ID switch: a person matched to a different track ID than the last one it was matched to
 * fragmentation: a person's match is interrupted (matched, then unmatched while in range,
   then matched again)
+
+Two times per scan are kept, because they answer different questions: ``latency_ms`` is
+the whole of ``PeoplePerception.process`` (sensor-to-odom transform, detection, tracking:
+what DetectPeople costs a tick), ``detector_ms`` the detector's ``detect`` call alone (what
+differs between detectors run on the same scans).
 """
 
 from __future__ import annotations
@@ -45,6 +50,7 @@ class TrackingScore:
     id_switches: int = 0
     fragmentations: int = 0
     latencies_ms: list[float] = field(default_factory=list)
+    detector_ms: list[float] = field(default_factory=list)
     _people: dict[int, _PersonState] = field(default_factory=dict)
 
     def add(
@@ -55,6 +61,7 @@ class TrackingScore:
         truth_xy: np.ndarray,
         origin_xy: np.ndarray,
         latency_ms: float | None = None,
+        detector_ms: float | None = None,
     ) -> None:
         """Score one scan; tracks and truth in the same frame, ``origin_xy`` the sensor there."""
         track_xy = np.asarray(track_xy, dtype=float).reshape(-1, 2)
@@ -64,6 +71,8 @@ class TrackingScore:
         self.scans += 1
         if latency_ms is not None:
             self.latencies_ms.append(float(latency_ms))
+        if detector_ms is not None:
+            self.detector_ms.append(float(detector_ms))
         t_in = np.linalg.norm(track_xy - origin_xy, axis=1) <= self.range_m
         g_in = np.linalg.norm(truth_xy - origin_xy, axis=1) <= self.range_m
         match_of_truth = np.full(truth_xy.shape[0], -1)
@@ -100,7 +109,6 @@ class TrackingScore:
 
     def summary(self) -> dict[str, float | int | None]:
         """The episode's numbers (None where there was nothing to measure)."""
-        lat = np.asarray(self.latencies_ms) if self.latencies_ms else None
         return {
             "scans": self.scans,
             "precision": _ratio(self.tracks_matched, self.tracks_in_range),
@@ -110,8 +118,8 @@ class TrackingScore:
             "fragmentations": self.fragmentations,
             "tracks_in_range": self.tracks_in_range,
             "people_in_range": self.people_in_range,
-            "latency_ms_p50": float(np.percentile(lat, 50)) if lat is not None else None,
-            "latency_ms_p95": float(np.percentile(lat, 95)) if lat is not None else None,
+            **_percentiles("latency_ms", self.latencies_ms),
+            **_percentiles("detector_ms", self.detector_ms),
         }
 
 
@@ -119,11 +127,18 @@ def _ratio(num: int, den: int) -> float | None:
     return num / den if den else None
 
 
+def _percentiles(key: str, values: list[float]) -> dict[str, float | None]:
+    """``{key}_p50`` and ``{key}_p95`` of ``values`` (None for both when there are none)."""
+    a = np.asarray(values, dtype=float)
+    if not a.size:
+        return {f"{key}_p50": None, f"{key}_p95": None}
+    return {f"{key}_p50": float(np.percentile(a, 50)), f"{key}_p95": float(np.percentile(a, 95))}
+
+
 def combine(scores: list[TrackingScore]) -> dict[str, float | int | None]:
     """Pool episodes: ratios over all scans (micro average), switches per episode."""
     n = len(scores)
     matched = sum(s.people_matched for s in scores)
-    lat = np.concatenate([np.asarray(s.latencies_ms) for s in scores]) if scores else np.zeros(0)
     return {
         "episodes": n,
         "precision": _ratio(sum(s.tracks_matched for s in scores), sum(s.tracks_in_range for s in scores)),
@@ -131,8 +146,8 @@ def combine(scores: list[TrackingScore]) -> dict[str, float | int | None]:
         "rmse_m": math.sqrt(sum(s.sq_error_sum for s in scores) / matched) if matched else None,
         "id_switches_per_episode": sum(s.id_switches for s in scores) / n if n else None,
         "fragmentations_per_episode": sum(s.fragmentations for s in scores) / n if n else None,
-        "latency_ms_p50": float(np.percentile(lat, 50)) if lat.size else None,
-        "latency_ms_p95": float(np.percentile(lat, 95)) if lat.size else None,
+        **_percentiles("latency_ms", [v for s in scores for v in s.latencies_ms]),
+        **_percentiles("detector_ms", [v for s in scores for v in s.detector_ms]),
     }
 
 

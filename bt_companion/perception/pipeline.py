@@ -31,6 +31,11 @@ class PerceptionOutput:
     sensor: Pose2D = field(default_factory=lambda: Pose2D(0.0, 0.0, 0.0))
 
 
+# A detection with more of its returns than this in the shadow of nearer things is seen
+# through gaps: its track earns no credit for moving (see PeopleTracker.step).
+HIDDEN_FRAC = 0.5
+
+
 class PeoplePerception:
     """Detector + tracker for a stream of scans in the sensor frame."""
 
@@ -45,7 +50,9 @@ class PeoplePerception:
         start = time.perf_counter()
         odom, sensor = sensor_to_odom(points, robot, extrinsic)
         result = self.detector.detect(odom, sensor, sensor_z_m=extrinsic.z)
-        tracks = self.tracker.step(t, result.positions(), np.array([sensor.x, sensor.y]))
+        scores = np.array([d.score for d in result.detections], dtype=float)
+        hidden = np.array([d.hidden_frac > HIDDEN_FRAC for d in result.detections], dtype=bool)
+        tracks = self.tracker.step(t, result.positions(), np.array([sensor.x, sensor.y]), scores, hidden)
         latency = (time.perf_counter() - start) * 1000.0
         return PerceptionOutput(
             t=t, tracks=tracks, obstacles=result.obstacles, detections=result, latency_ms=latency,

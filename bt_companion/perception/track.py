@@ -70,6 +70,14 @@ class TrackerConfig:
                                         minimum=0.0)
     history_s: float = setting(4.0, "trajectory window kept per track", minimum=0.0)
     max_speed_mps: float = setting(3.0, "velocity clamp: nobody in the sim runs faster", above=0.0)
+    report_evidence: float = setting(1.5, "log-odds of 'a person' a track needs before it is reported")
+    keep_evidence: float = setting(-1.0, "... and a reported track stays reported while above this")
+    evidence_cap: float = setting(8.0, "evidence saturates here (either sign): a track can change its mind",
+                                  above=0.0)
+    evidence_step_max: float = setting(4.0, "the most one scan's shape may say, in log-odds", above=0.0)
+    evidence_motion_step: float = setting(0.5, "what walking says a scan (clutter never walks), up to "
+                                          "report_evidence + 0.5", minimum=0.0)
+    walking_speed_mps: float = setting(0.35, "a track this fast is walking", above=0.0)
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> TrackerConfig:
@@ -82,14 +90,36 @@ class TrackerConfig:
 
     def __post_init__(self) -> None:
         check_settings(self)
+        if self.keep_evidence > self.report_evidence:
+            raise ValueError(f"tracker keep_evidence ({self.keep_evidence}) must not exceed report_evidence "
+                             f"({self.report_evidence})")
+
+
+def scan_evidence(scores: np.ndarray | None, n: int, cfg: TrackerConfig) -> np.ndarray:
+    """Each detection's say on 'a person', in log-odds: logit(score) clipped to the per-scan limit.
+
+    Without scores every detection counts as sure (the tracker's behaviour before
+    detectors judged shape): the full per-scan step.
+    """
+    step = cfg.evidence_step_max
+    if scores is None:
+        return np.full(n, step)
+    p = np.clip(np.asarray(scores, dtype=float).reshape(-1), 1e-6, 1.0 - 1e-6)
+    if p.shape[0] != n:
+        raise ValueError(f"tracker got {p.shape[0]} scores for {n} detections")
+    return np.clip(np.log(p / (1.0 - p)), -step, step)
 
 
 class _KalmanTrack:
     """State [x, y, vx, vy] and covariance of one person, plus its bookkeeping."""
 
-    def __init__(self, track_id: int, t: float, xy: np.ndarray, cfg: TrackerConfig) -> None:
+    def __init__(self, track_id: int, t: float, xy: np.ndarray, cfg: TrackerConfig, evidence: float) -> None:
         self.id = track_id
         self.x = np.array([xy[0], xy[1], 0.0, 0.0])
+        self.born_t = t
+        self.evidence = 0.0
+        self.person = False  # reported as a person: evidence reached report_evidence, not yet below keep
+        self.add_evidence(evidence, cfg)
         self.p = np.diag([cfg.meas_std_m**2, cfg.meas_std_m**2, cfg.init_speed_std**2, cfg.init_speed_std**2])
         self.t = t
         self.last_hit_t = t
@@ -100,6 +130,26 @@ class _KalmanTrack:
         self.confirmed = cfg.birth_hits <= 1
         self.history: deque[tuple[float, float, float]] = deque()
         self.history.append((t, float(xy[0]), float(xy[1])))
+
+    def add_evidence(self, llr: float, cfg: TrackerConfig, walking_counts: bool = True) -> None:
+        """Fold one scan's log-odds in (naive Bayes over scans, saturating) and update ``person``.
+
+        Something person-sized that walks is a person whatever its shape looks like in a
+        sparse or half-hidden scan (no pole walks): while the track moves at walking
+        speed, the evidence also rises by ``evidence_motion_step`` a scan, but only to
+        just over the reporting line, so shape evidence against it still counts in full.
+        Standing still says nothing either way: people stand too, and they are told from
+        clutter by their shape alone.
+        """
+        e = float(np.clip(self.evidence + llr, -cfg.evidence_cap, cfg.evidence_cap))
+        ceiling = cfg.report_evidence + 0.5
+        if walking_counts and e < ceiling and math.hypot(self.x[2], self.x[3]) >= cfg.walking_speed_mps:
+            e = min(e + cfg.evidence_motion_step, ceiling)
+        self.evidence = e
+        if self.evidence >= cfg.report_evidence:
+            self.person = True
+        elif self.evidence < cfg.keep_evidence:
+            self.person = False
 
     def predict(self, t: float, cfg: TrackerConfig) -> None:
         dt = t - self.t
@@ -175,8 +225,16 @@ class PeopleTracker:
         self._tracks.clear()
         self._t = None
 
-    def step(self, t: float, detections: np.ndarray, sensor_xy: np.ndarray | None = None) -> tuple[Track, ...]:
+    def step(self, t: float, detections: np.ndarray, sensor_xy: np.ndarray | None = None,
+             scores: np.ndarray | None = None, hidden: np.ndarray | None = None) -> tuple[Track, ...]:
         """Fold in one scan's detections (M, 2) in odom at time ``t``; return reported tracks.
+
+        ``scores`` (M,) are the detector's per-scan probabilities that each detection is a
+        person (from its shape alone). A track sums their log-odds over its scans and is
+        reported only once the sum says 'person' (``report_evidence``), until it says
+        otherwise (``keep_evidence``): a pole is ambiguous in any one sparse scan, but
+        not over twenty, and a person who stands still is still shaped like one. Without
+        scores every detection is taken as a person.
 
         With ``sensor_xy`` (the sensor's position in odom) a confirmed track that is not
         seen but lies in the shadow of a nearer detection is judged hidden rather than
@@ -189,7 +247,12 @@ class PeopleTracker:
         """
         cfg = self.config
         z = np.asarray(detections, dtype=float).reshape(-1, 2)
-        z = z[finite_rows_mask(z)]
+        llr = scan_evidence(scores, z.shape[0], cfg)
+        seen_clearly = np.ones(z.shape[0], dtype=bool) if hidden is None else ~np.asarray(hidden, dtype=bool)
+        if seen_clearly.shape[0] != z.shape[0]:
+            raise ValueError(f"tracker got {seen_clearly.shape[0]} hidden flags for {z.shape[0]} detections")
+        finite = finite_rows_mask(z)
+        z, llr, seen_clearly = z[finite], llr[finite], seen_clearly[finite]
         if self._t is not None and t < self._t:
             raise ValueError(f"scan time {t:.3f} s is older than the previous scan {self._t:.3f} s")
         self._t = t
@@ -213,6 +276,7 @@ class PeopleTracker:
             for ti, di in pairs:
                 tr = group[ti]
                 tr.update(z[free[di]], cfg)
+                tr.add_evidence(float(llr[free[di]]), cfg, walking_counts=bool(seen_clearly[free[di]]))
                 unmatched[free[di]] = False
                 hit.add(tr.id)
         for tr in self._tracks:
@@ -222,14 +286,44 @@ class PeopleTracker:
             self._mark_hidden([tr for tr in confirmed if tr.id not in hit],
                               [tr for tr in confirmed if tr.id in hit], z, np.asarray(sensor_xy, dtype=float), t)
         self._tracks = [tr for tr in self._tracks if self._alive(tr, t)]
+        self._rejoin_reborn(t)
         for zi in np.flatnonzero(unmatched):
-            self._tracks.append(_KalmanTrack(self._next_id, t, z[zi], cfg))
+            self._tracks.append(_KalmanTrack(self._next_id, t, z[zi], cfg, float(llr[zi])))
             self._next_id += 1
         for tr in self._tracks:
             tr.history.append((t, float(tr.x[0]), float(tr.x[1])))
             while tr.history and tr.history[0][0] < t - cfg.history_s:
                 tr.history.popleft()
         return self.tracks()
+
+    def _rejoin_reborn(self, t: float) -> None:
+        """Give a track confirmed just now the ID of an unseen track it was born where that one was predicted.
+
+        A person lost for a moment in a crowd (their detection taken by a neighbour's track,
+        or their track's prediction run ahead of them) comes back as a new track while
+        their old one coasts on, hidden, for up to ``occluded_max_s``: one person, two IDs,
+        and a ghost walking with the group. The newcomer is born after the old track's last
+        hit, close to its prediction (within the reacquire gate), so it is the same person:
+        the old track takes over the new one's state, and the new ID is never reported.
+        """
+        cfg = self.config
+        fresh = [tr for tr in self._tracks if tr.confirmed and tr.hits == cfg.birth_hits and tr.last_hit_t == t]
+        for young in fresh:
+            best, best_d = None, math.inf
+            for old in self._tracks:
+                if old is young or not old.confirmed or old.last_hit_t >= young.born_t:
+                    continue
+                gate = min(cfg.reacquire_max_m, cfg.gate_m + cfg.reacquire_growth_mps * (t - old.last_hit_t))
+                d = math.hypot(old.x[0] - young.x[0], old.x[1] - young.x[1])
+                if d <= gate and d < best_d:
+                    best, best_d = old, d
+            if best is None:
+                continue
+            best.x, best.p = young.x.copy(), young.p.copy()
+            best.last_hit_t, best.last_seen_t, best.misses, best.occluded = t, t, 0, False
+            best.hits += young.hits
+            best.add_evidence(young.evidence, cfg)
+            self._tracks.remove(young)
 
     def tracks(self) -> tuple[Track, ...]:
         """Confirmed tracks hit recently enough to report, as immutable model Tracks."""
@@ -238,7 +332,7 @@ class PeopleTracker:
             return ()
         out = []
         for tr in self._tracks:
-            if not tr.confirmed:
+            if not (tr.confirmed and tr.person):
                 continue
             coast = self._t - tr.last_hit_t
             limit = cfg.report_occluded_s if tr.occluded else cfg.report_coast_s
@@ -313,17 +407,18 @@ class PeopleTracker:
         """Pairs (track index, detection index) of the gated minimum-cost assignment."""
         cfg = self.config
         r = cfg.meas_std_m**2
-        cost = np.full((len(group), z.shape[0]), _BIG)
-        for i, tr in enumerate(group):
-            s = tr.p[:2, :2] + r * np.eye(2)
-            s_inv = np.linalg.inv(s)
-            d = z - tr.x[:2]
-            m2 = np.einsum("ij,jk,ik->i", d, s_inv, d)
-            eu = np.sqrt((d * d).sum(axis=1))
-            ok = (m2 <= cfg.gate_chi2) & (eu <= cfg.gate_m)
-            # Mahalanobis plus log-det: a coasting track with a wide gate does not win
-            # a detection that a well-localised neighbour explains better.
-            cost[i, ok] = m2[ok] + math.log(max(np.linalg.det(s), 1e-12))
+        # 2x2 innovation covariances of all tracks at once, inverted in closed form
+        s = np.array([tr.p[:2, :2] for tr in group]) + r * np.eye(2)
+        det = s[:, 0, 0] * s[:, 1, 1] - s[:, 0, 1] * s[:, 1, 0]
+        s_inv = np.stack([np.stack([s[:, 1, 1], -s[:, 0, 1]], axis=1), np.stack([-s[:, 1, 0], s[:, 0, 0]], axis=1)],
+                         axis=1) / det[:, None, None]
+        d = z[None, :, :] - np.array([tr.x[:2] for tr in group])[:, None, :]  # (T, M, 2)
+        m2 = np.einsum("tmi,tij,tmj->tm", d, s_inv, d)
+        eu = np.sqrt((d * d).sum(axis=2))
+        ok = (m2 <= cfg.gate_chi2) & (eu <= cfg.gate_m)
+        # Mahalanobis plus log-det: a coasting track with a wide gate does not win
+        # a detection that a well-localised neighbour explains better.
+        cost = np.where(ok, m2 + np.log(np.maximum(det, 1e-12))[:, None], _BIG)
         if not np.any(cost < _BIG):
             return []
         finite = cost < _BIG
@@ -332,4 +427,4 @@ class PeopleTracker:
         return [(int(i), int(j)) for i, j in zip(rows, cols, strict=True) if finite[i, j]]
 
 
-__all__ = ["PeopleTracker", "TrackerConfig"]
+__all__ = ["PeopleTracker", "TrackerConfig", "scan_evidence"]

@@ -21,7 +21,10 @@ class Detection:
 
     ``height_m`` is the highest point of the cluster above the ground (a lower bound of
     the person's height when the top is outside the field of view), ``width_m`` the
-    largest horizontal extent and ``score`` the detector's confidence in [0, 1].
+    largest horizontal extent and ``score`` the detector's probability, from this scan
+    alone, that it is a person (0.5: its shape says nothing either way). ``hidden_frac``
+    is the share of its returns in the shadow of something nearer: a piece seen mostly
+    through gaps (a wall between walkers' legs) earns its track no credit for moving.
     """
 
     x: float
@@ -30,6 +33,7 @@ class Detection:
     height_m: float = 0.0
     width_m: float = 0.0
     score: float = 1.0
+    hidden_frac: float = 0.0
 
     @property
     def position(self) -> np.ndarray:
