@@ -436,7 +436,7 @@ def parse_args(argv: Sequence[str] | None = None) -> argparse.Namespace:
     p.add_argument("--train-seed", type=int, default=TRAIN_SEED)
     p.add_argument("--val-seed", type=int, default=VAL_SEED)
     p.add_argument("--scans-per-scene", type=int, default=6)
-    p.add_argument("--epochs", type=int, default=24)
+    p.add_argument("--epochs", type=int, default=16)
     p.add_argument("--batch-size", type=int, default=256)
     p.add_argument("--lr", type=float, default=3e-3)
     p.add_argument("--seed", type=int, default=0, help="torch seed: initial weights and batch order")

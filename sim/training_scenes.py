@@ -118,6 +118,29 @@ def _clutter(kind: str, x: float, y: float, rng: np.random.Generator) -> list[tu
     return out
 
 
+def _formation(size: int, walking: bool, heading: float, spacing: float,
+               rng: np.random.Generator) -> list[tuple[float, float]]:
+    """Offsets of a unit's members from its centre: abreast, in file or in two rows when walking; a circle standing."""
+    if size == 1:
+        return [(0.0, 0.0)]
+    if not walking:
+        rad = spacing * size / (2 * math.pi) * 1.6
+        return [(rad * math.cos(2 * math.pi * k / size), rad * math.sin(2 * math.pi * k / size)) for k in range(size)]
+    shape = rng.uniform()
+    if shape < 0.5:  # abreast: (along, across) = (0, k)
+        local = [(0.0, (k - 0.5 * (size - 1)) * spacing) for k in range(size)]
+    elif shape < 0.75:  # in file, one behind the other
+        gap = float(rng.uniform(0.8, 1.4))
+        local = [((k - 0.5 * (size - 1)) * gap, 0.0) for k in range(size)]
+    else:  # two rows, staggered a little
+        gap = float(rng.uniform(0.9, 1.3))
+        per_row = (size + 1) // 2
+        local = [((r - 0.5) * gap, (c - 0.5 * (per_row - 1)) * spacing + 0.15 * r)
+                 for k in range(size) for r, c in [divmod(k, per_row)]]
+    ch, sh = math.cos(heading), math.sin(heading)
+    return [(ch * a - sh * b, sh * a + ch * b) for a, b in local]
+
+
 def scene_dict(seed: int) -> dict[str, Any]:
     """The scenario (as a mapping in the scenario YAML format) that ``seed`` makes."""
     if seed < MIN_SEED:
@@ -150,7 +173,9 @@ def scene_dict(seed: int) -> dict[str, Any]:
 
     people: list[dict[str, Any]] = []
     for unit in range(int(rng.integers(1, 8))):
-        size = 1 if rng.uniform() < 0.45 else (2 if rng.uniform() < 0.5 else int(rng.integers(3, 6)))
+        draw = rng.uniform()  # alone, a pair, a group, a crowd's wave
+        size = 1 if draw < 0.4 else 2 if draw < 0.65 else int(rng.integers(3, 6)) if draw < 0.9 else \
+            int(rng.integers(6, 9))
         walking = rng.uniform() < 0.55
         heading = float(rng.uniform(-math.pi, math.pi))
         spacing = float(rng.uniform(0.5, 1.0))
@@ -161,13 +186,7 @@ def scene_dict(seed: int) -> dict[str, Any]:
                 cx, cy = ax + 0.7 * math.cos(a), ay + 0.7 * math.sin(a)
             else:
                 cx, cy = around(0.8, 11.0)
-            if size == 1 or walking:  # side by side across the heading
-                offs = [((k - 0.5 * (size - 1)) * spacing * -math.sin(heading),
-                         (k - 0.5 * (size - 1)) * spacing * math.cos(heading)) for k in range(size)]
-            else:  # a standing circle
-                rad = spacing * max(size, 2) / (2 * math.pi) * 1.6
-                offs = [(rad * math.cos(2 * math.pi * k / size), rad * math.sin(2 * math.pi * k / size))
-                        for k in range(size)]
+            offs = _formation(size, walking, heading, spacing, rng)
             starts = [(cx + ox, cy + oy) for ox, oy in offs]
             if all(lay.free(x, y, 0.35) for x, y in starts):
                 break

@@ -46,7 +46,7 @@ class DetectPeople(Skill):
     PARAMETERS = {
         "detector": Param(str, default="classical", choices=DETECTORS, description="people detector"),
         "weights": Param(str, default=None, nullable=True,
-                         description="checkpoint path for the learned detector"),
+                         description="checkpoint path for the learned detector (default: the shipped weights)"),
         **params_from(DetectorConfig, only=("cell_m", "max_range_m", "person_max_top_m"), names=_DETECTOR_NAMES),
         **params_from(TrackerConfig, only=("birth_hits", "death_timeout_s", "history_s")),
     }

@@ -105,6 +105,15 @@ def test_no_say_where_a_head_would_get_too_few_returns():
     n_torso = dense_counts[(dense_z >= TORSO_BAND[0] * dense_z.max()) & (dense_z < TORSO_BAND[1] * dense_z.max())].sum()
     assert head_step_evidence(dense_z, range_m, SENSOR_Z, RATIO, min_head_returns=n_torso,
                               weights=dense_counts) == 0.0
+    # the line is the head's expected count at the widest person ratio: torso count x ratio x span ratio
+    top = dense_z.max()
+    span = float((_elev(top, range_m) - _elev(HEAD_BAND[0] * top, range_m))
+                 / (_elev(TORSO_BAND[1] * top, range_m) - _elev(TORSO_BAND[0] * top, range_m)))
+    line = n_torso * RATIO[1] * span
+    assert head_step_evidence(dense_z, range_m, SENSOR_Z, RATIO, min_head_returns=line * 0.999,
+                              weights=dense_counts) != 0.0
+    assert head_step_evidence(dense_z, range_m, SENSOR_Z, RATIO, min_head_returns=line * 1.001,
+                              weights=dense_counts) == 0.0
     assert head_step_evidence(np.zeros(0), range_m, SENSOR_Z, RATIO) == 0.0
 
 
@@ -157,7 +166,7 @@ def test_the_elevation_correction_keeps_near_and_far_columns_on_the_clutter_side
 
 
 def test_a_naive_count_per_metre_would_call_a_near_uniform_column_a_person():
-    """What the elevation correction is for: at 1.5 m the head band's share of returns is far below its share of height."""
+    """What the elevation correction is for: at 1.5 m the head band gets far fewer returns per metre of height."""
     rng = np.random.default_rng(5)
     z = _random_column(rng, 1.5, 1.75, 20000)
     top = z.max()
@@ -177,8 +186,8 @@ def _edge(range_m: float) -> float:
 def test_top_in_view_for_a_body_well_inside_the_field_of_view():
     body = np.array([[4.0, 0.0, 0.2], [4.0, 0.1, 1.0], [4.05, -0.1, 1.75]])
     assert top_in_view(body, np.zeros(2), SENSOR_Z, FOV_UP, 0.08)
-    # the sensor's position counts: the same body seen from 3.2 m behind the origin's far side
-    assert top_in_view(body + [10.0, 5.0, 0.0], np.array([10.0, 5.0]), SENSOR_Z, FOV_UP, 0.08)
+    # ranges are from the sensor: the same body and sensor, moved elsewhere in odom
+    assert top_in_view(body + np.array([10.0, 5.0, 0.0]), np.array([10.0, 5.0]), SENSOR_Z, FOV_UP, 0.08)
 
 
 def test_top_not_in_view_within_the_margin_of_the_upper_edge_at_its_own_range():
@@ -262,12 +271,13 @@ def test_nearer_by_less_than_0_3_m_is_the_same_object():
 @pytest.mark.parametrize("angle", [math.pi, math.pi - 0.01, -math.pi + 0.02, 0.5 * math.pi, 2.0])
 def test_shadows_do_not_depend_on_the_bearing_across_plus_minus_pi(angle):
     """The scene turned about the sensor gives the same mask, also where it straddles the +-pi cut."""
-    piece, ys = _wide_piece(5.0)
+    piece, _ = _wide_piece(5.0)
     pole = _column(3.0, 0.02, 2.0)
     reference = ShadowTest(np.concatenate([piece, pole]), np.zeros(2), SENSOR_Z).unshadowed(piece)
     sensor = np.array([2.0, -1.0])
-    turned_piece = _rotate(piece, angle) + [*sensor, 0.0]
-    turned_pole = _rotate(pole, angle) + [*sensor, 0.0]
+    offset = np.array([sensor[0], sensor[1], 0.0])
+    turned_piece = _rotate(piece, angle) + offset
+    turned_pole = _rotate(pole, angle) + offset
     mask = ShadowTest(np.concatenate([turned_piece, turned_pole]), sensor, SENSOR_Z).unshadowed(turned_piece)
     assert np.array_equal(mask, reference)
     assert not mask.all()

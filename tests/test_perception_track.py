@@ -8,7 +8,7 @@ import pytest
 from bt_companion.io import SensorExtrinsic
 from bt_companion.model import RobotState
 from bt_companion.perception.pipeline import PeoplePerception
-from bt_companion.perception.synthetic import cast, person
+from bt_companion.perception.synthetic import cast, person, ray_directions
 from bt_companion.perception.track import PeopleTracker, TrackerConfig
 
 DT = 0.1
@@ -113,7 +113,8 @@ def test_pipeline_keeps_id_through_a_0_8_s_occlusion_in_point_clouds():
         shapes = person(3.0, -1.0 + 0.5 * t)
         if not hidden:
             shapes += person(4.5, -1.0 + 0.5 * t + 0.9)
-        return cast(shapes, sensor_z_m=ext.z, noise_m=0.01, seed=int(t * 10))
+        k = round(t / DT)  # the MID-360's pattern does not repeat: each scan falls between the last
+        return cast(shapes, sensor_z_m=ext.z, noise_m=0.01, seed=k, directions=ray_directions(shift=0.618034 * k))
 
     t = 0.0
     tracks = ()

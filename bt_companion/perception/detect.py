@@ -221,41 +221,54 @@ def _major_extent(xy: np.ndarray) -> tuple[float, np.ndarray]:
 
 
 class _LineSupport:
-    """All band returns of a scan, indexed, to recognise the fragments of a wall or a box face.
+    """The scan's occupancy grid, to recognise the fragments of a wall or a box face.
 
     A wall seen between people, or far away where the beams are sparse, falls apart into
     person-sized pieces, as tall as a person and as wide. Such a piece is told apart by
-    lying on the straight run of returns beside it (the rest of the wall); a person
+    lying on the straight run of occupied cells beside it (the rest of the wall); a person
     standing at a wall stands at least a body's depth in front of that line, and a row
-    of people side by side is not straight to the range noise (bodies are curved).
+    of people side by side is not straight: bodies are deep, so their cells form a band.
+    The grid, not the points, is searched: a window of it is a slice, where a k-d tree of
+    every return costs milliseconds to build.
     """
 
-    def __init__(self, xy: np.ndarray) -> None:
-        self.xy = xy
-        self._tree: cKDTree | None = None  # built on the first flat piece: most scans have few
+    def __init__(self, occupied: np.ndarray, origin: np.ndarray, cell_m: float) -> None:
+        self.occupied = occupied
+        self.origin = origin
+        self.cell_m = cell_m
 
-    def continues_line(self, piece: np.ndarray, sensor_xy: np.ndarray, max_offset_m: float = 0.06,
-                       max_residual_m: float = 0.03) -> bool:
-        """Whether the points ``piece`` (indices) lie on a straight run of other returns around them."""
-        piece_xy = self.xy[piece]
+    def continues_line(self, piece_xy: np.ndarray, piece_cells: np.ndarray, sensor_xy: np.ndarray,
+                       min_length_m: float, max_offset_m: float = 0.06, max_residual_m: float = 0.02) -> bool:
+        """Whether the piece (points, and their grid cells) lies on a straight run of other occupied cells."""
         mean_p, _, minor_p, _ = _pca2(piece_xy)
         if minor_p > max_residual_m:
             return False  # the piece itself is curved: a body, not a flat stretch
         # far away the beams are sparse: look wider for support
         radius_m = max(0.8, 0.1 * float(np.hypot(*(mean_p - sensor_xy))))
-        if self._tree is None:
-            self._tree = cKDTree(self.xy)
-        near = np.setdiff1d(np.asarray(self._tree.query_ball_point(mean_p, radius_m), dtype=np.int64), piece,
-                            assume_unique=True)
-        if near.shape[0] < 4:
+        c = np.floor(mean_p / self.cell_m).astype(np.int64) - self.origin
+        r = int(math.ceil(radius_m / self.cell_m))
+        i0, j0 = max(int(c[0]) - r, 0), max(int(c[1]) - r, 0)
+        window = self.occupied[i0:int(c[0]) + r + 1, j0:int(c[1]) + r + 1].copy()
+        own = piece_cells - np.array([i0, j0])
+        inside = (own >= 0).all(axis=1) & (own[:, 0] < window.shape[0]) & (own[:, 1] < window.shape[1])
+        window[own[inside, 0], own[inside, 1]] = False
+        ij = np.argwhere(window)
+        if ij.shape[0] < 4:
             return False
-        local = self.xy[near]
+        local = (ij + np.array([i0, j0]) + self.origin + 0.5) * self.cell_m
+        local = local[np.hypot(*(local - mean_p).T) <= radius_m]
+        if local.shape[0] < 4:
+            return False
         mean = local.mean(axis=0)
         evals, evecs = np.linalg.eigh(np.cov((local - mean).T))
-        if math.sqrt(max(float(evals[0]), 0.0)) > max_residual_m:
+        # cell centres of a straight wall scatter by up to half a cell about its line
+        if math.sqrt(max(float(evals[0]), 0.0)) > 0.03 + 0.3 * self.cell_m:
             return False  # not a straight stretch (a corner, people, a cluster of poles)
         normal = evecs[:, 0]
-        return float(np.abs((piece_xy - mean) @ normal).mean()) < max_offset_m
+        if float(np.abs((piece_xy - mean) @ normal).mean()) >= max_offset_m:
+            return False
+        along = np.concatenate([local, piece_xy]) @ evecs[:, 1]
+        return float(along.max() - along.min()) >= min_length_m  # a wall's run, not a neighbour's body
 
 
 class ClassicalDetector:
@@ -303,11 +316,14 @@ class ClassicalDetector:
             if score < cfg.min_person_score:
                 continue  # plainly not shaped like a person: an obstacle
             detections.append(det)
-            if score >= 0.5:
-                accepted.append(i)
+            accepted.append(i)
         self.memory.add(props.points, props.weights)
-        return DetectionResult(detections=self.suppress_twins(detections),
-                               obstacles=self.obstacle_layer(props, accepted))
+        kept, owner = self._twins(detections)
+        cells = [self.piece_cells(props, i) for i in accepted]
+        merged = tuple(np.concatenate([cells[j] for j in range(len(cells)) if owner[j] == k] or [np.zeros((0, 2))])
+                       for k in range(len(kept)))
+        return DetectionResult(detections=tuple(detections[k] for k in kept),
+                               obstacles=self.obstacle_layer(props, accepted), detection_cells=merged)
 
     def proposals(self, points: np.ndarray, sensor: Pose2D, sensor_z_m: float = 0.4) -> Proposals:
         """Person-sized pieces of a scan that pass the permissive gates, for a classifier to judge.
@@ -324,12 +340,13 @@ class ClassicalDetector:
         order = np.argsort(labels, kind="stable")
         pts, cells, weights = pts[order], cells[order], weights[order]
         bounds = np.searchsorted(labels[order], np.arange(n_comp + 2))
-        support = _LineSupport(pts[:, :2])
+        support = _LineSupport(occupied, origin, self.config.cell_m)
         pieces: list[np.ndarray] = []
         for comp in self._candidate_components(pts, bounds, n_comp, sxy, sensor_z_m):
             start = bounds[comp]
             for piece in self._pieces_of_component(pts[start:bounds[comp + 1]]):
-                if not support.continues_line(piece + start, sxy):
+                if not support.continues_line(pts[piece + start, :2], cells[piece + start], sxy,
+                                              self.config.wall_min_length_m):
                     pieces.append(piece + start)
         return Proposals(points=pts, pieces=tuple(pieces), sensor_xy=sxy, sensor_z_m=sensor_z_m, weights=weights,
                          _cells=cells, _occupied=occupied, _origin=origin)
@@ -350,12 +367,33 @@ class ClassicalDetector:
         Splitting a partly hidden body can leave a sliver beside it; as a detection of its
         own it would feed a spurious track, or be taken by a hidden neighbour's track.
         """
-        keep: list[Detection] = []
+        kept, _ = self._twins(detections)
+        return tuple(detections[k] for k in kept)
+
+    def _twins(self, detections: Sequence[Detection]) -> tuple[list[int], list[int]]:
+        """Indices of the detections kept (in input order), and for each detection the kept one it is part of."""
         min_sep = self.config.person_min_separation_m
-        for det in sorted(detections, key=lambda d: -d.n_points):
-            if all(math.hypot(det.x - k.x, det.y - k.y) >= min_sep for k in keep):
-                keep.append(det)
-        return tuple(keep)
+        keep: list[int] = []
+        for i in sorted(range(len(detections)), key=lambda j: -detections[j].n_points):
+            d = detections[i]
+            if all(math.hypot(d.x - detections[k].x, d.y - detections[k].y) >= min_sep for k in keep):
+                keep.append(i)
+        keep.sort()
+        owner = []
+        for d in detections:
+            dist = [math.hypot(d.x - detections[k].x, d.y - detections[k].y) for k in keep]
+            owner.append(int(np.argmin(dist)))
+        return keep, owner
+
+    def piece_cells(self, proposals: Proposals, i: int) -> np.ndarray:
+        """The occupied cells (K, 2 cell centres in odom) of piece ``i``."""
+        if proposals._cells is None or proposals._origin is None:
+            return np.zeros((0, 2))
+        ij = proposals._cells[proposals.pieces[i]]
+        span = int(ij[:, 1].max()) + 1 if ij.shape[0] else 1
+        keys = np.unique(ij[:, 0] * span + ij[:, 1])  # 1-D keys: far cheaper than unique(axis=0)
+        cells = np.stack([keys // span, keys % span], axis=1)
+        return (cells + proposals._origin + 0.5) * self.config.cell_m
 
     def _candidate_components(self, pts: np.ndarray, bounds: np.ndarray, n_comp: int, sensor_xy: np.ndarray,
                               sensor_z_m: float) -> list[int]:
@@ -552,11 +590,11 @@ class ClassicalDetector:
         width = float(along.max() - along.min())
         # With the top of the body out of view, height tells a person from a pillar no more,
         # and only the width can: a body is at most shoulder-wide.
-        head_in_view = visible_top - cfg.top_margin_m >= cfg.person_min_top_m
+        head_in_view = top_in_view(pts, sensor_xy, sensor_z_m, cfg.fov_up_deg, cfg.top_margin_m)
         max_width = cfg.person_max_width_m if head_in_view else cfg.person_max_width_near_m
         if width > max_width or width < cfg.person_min_width_m:
             return None
-        if top_in_view(pts, sensor_xy, sensor_z_m, cfg.fov_up_deg, cfg.top_margin_m):
+        if head_in_view:
             # A body is about a quarter as wide as it is tall (children and tall adults alike);
             # a bin, a pillar or a box face of a person's height is two or three times wider.
             upper = xy[z >= 0.5 * top]

@@ -39,6 +39,7 @@ SHADOW_FLOOR = TORSO_BAND[0]
 _MIN_OCCLUDER_GAP_M = 0.3  # nearer by less than this: the same object (or the body's own arm)
 _SHADOW_HALF_WIDTH_M = 0.04  # the shadow of one occluding return: about the beam spacing at a few metres
 _SHADOW_SLACK_RAD = 0.02
+_BINS = 720  # bearing bins of half a degree for the quick all-clear test
 
 
 def wrap_pi(a: np.ndarray) -> np.ndarray:
@@ -123,6 +124,12 @@ class ShadowTest:
         self._z = points[order, 2]
         self._sensor_xy = sensor_xy
         self._sensor_z = sensor_z_m
+        # the nearest return in each bearing bin: a piece with nothing nearer in its bins is clear
+        edges = np.searchsorted(self._bearing, np.linspace(-math.pi, math.pi, _BINS + 1))
+        self._bin_near = np.full(_BINS, np.inf)
+        filled = edges[1:] > edges[:-1]
+        if filled.any():
+            self._bin_near[filled] = np.minimum.reduceat(self._range, edges[:-1][filled])
 
     def unshadowed(self, piece_xyz: np.ndarray) -> np.ndarray:
         """Mask of the piece's returns whose bearing no nearer return shadows above ``SHADOW_FLOOR``.
@@ -139,7 +146,7 @@ class ShadowTest:
         offset = wrap_pi(bearing - centre)  # unwrapped around the piece's centre
         lo, hi = centre + float(offset.min()), centre + float(offset.max())
         sel = self._window(lo - _SHADOW_SLACK_RAD, hi + _SHADOW_SLACK_RAD)
-        if sel.size == 0:
+        if sel.size == 0 or self._bins_clear(lo - _SHADOW_SLACK_RAD, hi + _SHADOW_SLACK_RAD, near):
             return clear
         r_o, z_o = self._range[sel], self._z[sel]
         closer = r_o < near - _MIN_OCCLUDER_GAP_M
@@ -152,6 +159,13 @@ class ShadowTest:
         half = np.arctan2(_SHADOW_HALF_WIDTH_M, r_o[occluders])  # each return stands for a beam's width
         gap = np.abs(wrap_pi(bearing[:, None] - b_o[None, :]))
         return ~np.any(gap < half[None, :], axis=1)
+
+    def _bins_clear(self, lo: float, hi: float, near: float) -> bool:
+        """Whether no return in the bearing bins over [lo, hi] is nearer than ``near`` by the occluder gap."""
+        width = 2.0 * math.pi / _BINS
+        first, last = math.floor((lo + math.pi) / width), math.floor((hi + math.pi) / width)
+        idx = np.arange(first, last + 1) % _BINS
+        return bool(self._bin_near[idx].min() >= near - _MIN_OCCLUDER_GAP_M)
 
     def _window(self, lo: float, hi: float) -> np.ndarray:
         """Indices of points with bearing in [lo, hi] (radians, possibly beyond +-pi)."""

@@ -59,10 +59,19 @@ def wall(x0: float, y0: float, x1: float, y1: float, height_m: float = 2.5, thic
 
 
 def ray_directions(n_azimuth: int = 500, n_elevation: int = 40, fov_down_deg: float = -7.0,
-                   fov_up_deg: float = 52.0) -> np.ndarray:
-    """(n_azimuth * n_elevation, 3) unit ray directions covering the field of view."""
-    az = np.linspace(-math.pi, math.pi, n_azimuth, endpoint=False)
-    el = np.radians(np.linspace(fov_down_deg, fov_up_deg, n_elevation))
+                   fov_up_deg: float = 52.0, shift: float = 0.0) -> np.ndarray:
+    """(n_azimuth * n_elevation, 3) unit ray directions covering the field of view.
+
+    ``shift`` (a fraction of the grid's steps) moves every ray by that share of one azimuth
+    and one elevation step: successive scans with shifts 0, 0.618, 0.236, ... fall between
+    each other, as the MID-360's non-repeating pattern does (a fixed grid is a spinning
+    LiDAR's rings, which the shape evidence's memory of past scans cannot densify).
+    """
+    frac = shift % 1.0
+    az = np.linspace(-math.pi, math.pi, n_azimuth, endpoint=False) + frac * 2 * math.pi / n_azimuth
+    step = (fov_up_deg - fov_down_deg) / max(n_elevation - 1, 1)
+    el = np.radians(np.clip(np.linspace(fov_down_deg, fov_up_deg, n_elevation) + (frac - 0.5) * step,
+                            fov_down_deg, fov_up_deg))
     grid_a, grid_e = np.meshgrid(az, el, indexing="ij")
     a, e = grid_a.ravel(), grid_e.ravel()
     return np.stack([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)], axis=1)

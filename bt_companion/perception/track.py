@@ -78,6 +78,8 @@ class TrackerConfig:
     evidence_motion_step: float = setting(0.5, "what walking says a scan (clutter never walks), up to "
                                           "report_evidence + 0.5", minimum=0.0)
     walking_speed_mps: float = setting(0.35, "a track this fast is walking", above=0.0)
+    hidden_walking_speed_mps: float = setting(0.8, "... and one seen mostly through gaps must be this fast",
+                                              above=0.0)
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> TrackerConfig:
@@ -131,7 +133,7 @@ class _KalmanTrack:
         self.history: deque[tuple[float, float, float]] = deque()
         self.history.append((t, float(xy[0]), float(xy[1])))
 
-    def add_evidence(self, llr: float, cfg: TrackerConfig, walking_counts: bool = True) -> None:
+    def add_evidence(self, llr: float, cfg: TrackerConfig, seen_clearly: bool = True) -> None:
         """Fold one scan's log-odds in (naive Bayes over scans, saturating) and update ``person``.
 
         Something person-sized that walks is a person whatever its shape looks like in a
@@ -139,11 +141,14 @@ class _KalmanTrack:
         speed, the evidence also rises by ``evidence_motion_step`` a scan, but only to
         just over the reporting line, so shape evidence against it still counts in full.
         Standing still says nothing either way: people stand too, and they are told from
-        clutter by their shape alone.
+        clutter by their shape alone. A piece seen mostly through gaps in nearer things
+        must move faster to count as walking (``hidden_walking_speed_mps``): a stretch of
+        wall seen between walkers' legs drifts along with the gap, at a fraction of their pace.
         """
         e = float(np.clip(self.evidence + llr, -cfg.evidence_cap, cfg.evidence_cap))
         ceiling = cfg.report_evidence + 0.5
-        if walking_counts and e < ceiling and math.hypot(self.x[2], self.x[3]) >= cfg.walking_speed_mps:
+        walking = cfg.walking_speed_mps if seen_clearly else cfg.hidden_walking_speed_mps
+        if e < ceiling and math.hypot(self.x[2], self.x[3]) >= walking:
             e = min(e + cfg.evidence_motion_step, ceiling)
         self.evidence = e
         if self.evidence >= cfg.report_evidence:
@@ -276,7 +281,7 @@ class PeopleTracker:
             for ti, di in pairs:
                 tr = group[ti]
                 tr.update(z[free[di]], cfg)
-                tr.add_evidence(float(llr[free[di]]), cfg, walking_counts=bool(seen_clearly[free[di]]))
+                tr.add_evidence(float(llr[free[di]]), cfg, seen_clearly=bool(seen_clearly[free[di]]))
                 unmatched[free[di]] = False
                 hit.add(tr.id)
         for tr in self._tracks:

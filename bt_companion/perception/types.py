@@ -49,8 +49,16 @@ class DetectionResult:
     furniture without the people in them.
     """
 
+    def __post_init__(self) -> None:
+        if self.detection_cells and len(self.detection_cells) != len(self.detections):
+            raise ValueError(f"{len(self.detection_cells)} detection_cells for {len(self.detections)} detections")
+
     detections: tuple[Detection, ...]
     obstacles: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
+    #: Optional, one (K, 2) array a detection: the obstacle cells its piece covers, left out of
+    #: ``obstacles``. The perception pipeline puts back those of detections that no reported
+    #: track stands on (a bin the tracker has not taken for a person stays in the costmap).
+    detection_cells: tuple[np.ndarray, ...] = ()
 
     def positions(self) -> np.ndarray:
         """(M, 2) array of detection centres, for the tracker's assignment."""
