@@ -10,7 +10,7 @@ from py_trees.ports import PortInformation
 
 from bt_companion.arrays import finite_rows_mask
 from bt_companion.io import SensorFrame
-from bt_companion.perception.detect import WALL_SUPPORT_MARGIN_M, DetectorConfig
+from bt_companion.perception.detect import DetectorConfig
 from bt_companion.perception.factory import DETECTORS, make_detector
 from bt_companion.perception.pipeline import PeoplePerception
 from bt_companion.perception.track import PeopleTracker, TrackerConfig
@@ -59,7 +59,6 @@ class DetectPeople(Skill):
         detector = make_detector(
             p.detector, weights=p.weights, cell_m=p.cluster_tolerance_m, max_range_m=p.max_range_m,
             person_max_top_m=p.person_max_height_m,
-            wall_support_z_m=p.person_max_height_m - WALL_SUPPORT_MARGIN_M,
         )
         tracker_cfg = config_from(TrackerConfig, p, report_coast_s=min(TrackerConfig.report_coast_s,
                                                                       p.death_timeout_s))

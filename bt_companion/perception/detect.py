@@ -1,4 +1,4 @@
-"""The classical people detector: ground cut, grid clustering, splitting, person gates.
+"""The classical people detector: ground cut, grid clustering, splitting, person gates, shape evidence.
 
 Why this design, for a 20k-point scan on two shared CPU cores:
 
@@ -21,22 +21,39 @@ Why this design, for a 20k-point scan on two shared CPU cores:
   the centroid of the points lies in front of the body's centre, by 0.09 m (chest in
   view) to 0.15 m (flank in view). The centroid is pushed back along the ray by an
   amount that follows from an ellipse body model and the visible width (``centre``).
-* **Walls are not rows of people.** Cells with a return above person height (and their
-  neighbours) are obstacles before clustering, which also cuts a person loose from the
-  wall they stand at; far away, where the beams are sparse and a stretch of wall misses
-  that band, a person-sized piece lying on the line of the wall's tall returns is
-  rejected (``_TallPoints``), as is a flat piece (a body's visible arc is curved).
+* **Walls are not rows of people.** Cells with a return above the tallest body (and
+  their neighbours) are obstacles before clustering, which also cuts a person loose
+  from a tall wall they stand at. A lower wall, or a stretch of one seen between
+  people or far away where the beams are sparse, falls apart into person-sized pieces;
+  a flat piece that lies on a straight run of other occupied cells at least
+  ``wall_min_length_m`` long is a wall fragment (``_LineSupport``): a body's visible
+  arc is curved, and a row of people is deep.
+* **Shape, not size alone, tells a person from clutter.** With bodies from 1.0 m
+  (children) to 2.1 m tall, a sign pole, a bin, a bollard, a parking meter or a box
+  face is as tall as somebody. Two tests tell them apart. A body's upper half is at
+  most about a quarter as wide as it is tall (``person_width_per_height``): a bin, a
+  pillar or a box face of a person's height is two or three times wider. And a head is
+  narrower than the torso under it, where clutter is as wide at its top as below: the
+  head-step evidence of ``bt_companion.perception.shape`` (read from the columns no
+  nearer thing hides, on this scan and the last ``memory_scans`` in the same cells)
+  gives each detection a probability, ``score``, and the tracker adds those up over
+  time (``bt_companion.perception.track``). One scan of a far pole says little; a
+  second of scans says a lot, and a person who stands still is still shaped like one.
+  The memory relies on a scan pattern that does not repeat (the MID-360's); on a
+  spinning LiDAR with fixed rings set ``memory_scans`` to 0, and expect the evidence to
+  be weak where a head falls on one ring.
 * **Cost.** One point per ``voxel_m`` voxel is kept (a person at a metre returns
-  thousands), the count/top/bottom gates run on all components at once, vectorised,
-  and only the survivors get per-component work; 20k points take a few milliseconds.
+  thousands; the shape test counts the returns each kept point stands for), the
+  count/top/bottom gates run on all components at once, vectorised, and only the
+  survivors get per-component work.
 
 Everything not accepted as a person becomes the obstacle layer: one point per occupied
-cell, in odom.
+cell, in odom. A detection's own cells ride along in ``DetectionResult.detection_cells``:
+the perception pipeline puts them back in the obstacle layer unless a reported track
+stands on the detection.
 
-The height defaults fit the simulator (everyone 1.75 m tall, walls 2.0 m, furniture
-1.2 m): on a robot among real people raise ``person_max_top_m`` (and
-``wall_support_z_m`` with it) to about 2.1 m; walls are then rejected by the line test
-alone.
+The defaults are for real bodies: 1.0-2.1 m tall (``person_min_top_m``,
+``person_max_top_m``).
 """
 
 from __future__ import annotations
@@ -55,10 +72,6 @@ from bt_companion.model import Pose2D
 from bt_companion.perception.shape import ScanMemory, ShadowTest, head_step_evidence, logistic, top_in_view
 from bt_companion.perception.types import Detection, DetectionResult
 from bt_companion.settings import check_settings, setting
-
-# Over-head wall evidence starts this far under the tallest head allowed: a head's own top
-# returns (the scan ring that grazes the crown) stay below it, a wall's continue above.
-WALL_SUPPORT_MARGIN_M = 0.04
 
 
 @dataclass(frozen=True)
@@ -102,7 +115,6 @@ class DetectorConfig:
     person_width_slack_m: float = setting(0.1, "... plus this (swinging arms, range noise)", minimum=0.0)
     person_max_top_m: float = setting(2.15, "taller than this is not a person (bodies up to 2.1 m, 2 cm noise)",
                                       minimum=1.0, maximum=2.5)
-    wall_support_z_m: float = setting(2.11, "returns above this (over any head) are evidence of a wall")
     person_min_top_m: float = setting(0.95, "a fully visible person reaches this high (children from 1.0 m)")
     person_max_bottom_m: float = setting(0.9, "a person's cluster reaches down at least to here")
     person_min_span_m: float = setting(0.3, "vertical extent of a person's points")

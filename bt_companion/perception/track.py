@@ -118,7 +118,6 @@ class _KalmanTrack:
     def __init__(self, track_id: int, t: float, xy: np.ndarray, cfg: TrackerConfig, evidence: float) -> None:
         self.id = track_id
         self.x = np.array([xy[0], xy[1], 0.0, 0.0])
-        self.born_t = t
         self.evidence = 0.0
         self.person = False  # reported as a person: evidence reached report_evidence, not yet below keep
         self.add_evidence(evidence, cfg)
@@ -291,7 +290,6 @@ class PeopleTracker:
             self._mark_hidden([tr for tr in confirmed if tr.id not in hit],
                               [tr for tr in confirmed if tr.id in hit], z, np.asarray(sensor_xy, dtype=float), t)
         self._tracks = [tr for tr in self._tracks if self._alive(tr, t)]
-        self._rejoin_reborn(t)
         for zi in np.flatnonzero(unmatched):
             self._tracks.append(_KalmanTrack(self._next_id, t, z[zi], cfg, float(llr[zi])))
             self._next_id += 1
@@ -300,35 +298,6 @@ class PeopleTracker:
             while tr.history and tr.history[0][0] < t - cfg.history_s:
                 tr.history.popleft()
         return self.tracks()
-
-    def _rejoin_reborn(self, t: float) -> None:
-        """Give a track confirmed just now the ID of an unseen track it was born where that one was predicted.
-
-        A person lost for a moment in a crowd (their detection taken by a neighbour's track,
-        or their track's prediction run ahead of them) comes back as a new track while
-        their old one coasts on, hidden, for up to ``occluded_max_s``: one person, two IDs,
-        and a ghost walking with the group. The newcomer is born after the old track's last
-        hit, close to its prediction (within the reacquire gate), so it is the same person:
-        the old track takes over the new one's state, and the new ID is never reported.
-        """
-        cfg = self.config
-        fresh = [tr for tr in self._tracks if tr.confirmed and tr.hits == cfg.birth_hits and tr.last_hit_t == t]
-        for young in fresh:
-            best, best_d = None, math.inf
-            for old in self._tracks:
-                if old is young or not old.confirmed or old.last_hit_t >= young.born_t:
-                    continue
-                gate = min(cfg.reacquire_max_m, cfg.gate_m + cfg.reacquire_growth_mps * (t - old.last_hit_t))
-                d = math.hypot(old.x[0] - young.x[0], old.x[1] - young.x[1])
-                if d <= gate and d < best_d:
-                    best, best_d = old, d
-            if best is None:
-                continue
-            best.x, best.p = young.x.copy(), young.p.copy()
-            best.last_hit_t, best.last_seen_t, best.misses, best.occluded = t, t, 0, False
-            best.hits += young.hits
-            best.add_evidence(young.evidence, cfg)
-            self._tracks.remove(young)
 
     def tracks(self) -> tuple[Track, ...]:
         """Confirmed tracks hit recently enough to report, as immutable model Tracks."""
