@@ -250,7 +250,7 @@ class _LineSupport:
         self.cell_m = cell_m
 
     def continues_line(self, piece_xy: np.ndarray, piece_cells: np.ndarray, sensor_xy: np.ndarray,
-                       min_length_m: float, max_offset_m: float = 0.06, max_residual_m: float = 0.02) -> bool:
+                       min_length_m: float, max_offset_m: float = 0.06, max_residual_m: float = 0.03) -> bool:
         """Whether the piece (points, and their grid cells) lies on a straight run of other occupied cells."""
         mean_p, _, minor_p, _ = _pca2(piece_xy)
         if minor_p > max_residual_m:

@@ -16,7 +16,9 @@ Why two stages and a point network, for a 20k-point scan on a shared CPU:
   centred on its centroid with x along the sensor ray (so the network sees the visible
   side of a body the same way at every bearing); per point: along, across, height, depth
   under the piece's top and horizontal distance from its axis; per piece: range, log point
-  count and the top of the field of view at that range (a near body shows no head). The
+  count, the top of the field of view at that range (a near body shows no head) and the
+  share of its returns in the shadow of something nearer (half a body behind another is
+  a person cut off, not something small: ``shape.ShadowTest``, as the classical uses). The
   resampling is deterministic (points sorted by height, evenly strided; repeated when
   fewer), so the same scan always gives the same detections.
 
@@ -46,13 +48,14 @@ from torch import nn
 from bt_companion.errors import ConfigError
 from bt_companion.model import Pose2D
 from bt_companion.perception.detect import ClassicalDetector, DetectorConfig
+from bt_companion.perception.shape import ShadowTest
 from bt_companion.perception.types import Detection, DetectionResult
 
 FORMAT = "bt_companion.pointnet/1"
 #: along, across, z, top - z, horizontal distance from the piece's vertical axis
 N_POINT_FEATURES = 5
-#: range / 10 m, log(1 + point count) / 6, min(visible top, 3 m) / 3 m
-N_PIECE_FEATURES = 3
+#: range / 10 m, log(1 + point count) / 6, min(visible top, 3 m) / 3 m, share of returns in a nearer thing's shadow
+N_PIECE_FEATURES = 4
 #: the most points a piece is resampled to (a guard against absurd checkpoint configs)
 MAX_SAMPLE_POINTS = 4096
 
@@ -123,8 +126,9 @@ class PieceBatch:
     """The network's input for the pieces of one scan (or many), and each piece's frame.
 
     ``centroid`` (P, 2) and ``ray`` (P, 2, unit) define the piece frame: x along ``ray``
-    (from the sensor through the centroid), y to its left. ``count``, ``top`` and ``width``
-    (extent across the ray) are what a Detection reports.
+    (from the sensor through the centroid), y to its left. ``count``, ``top``, ``width``
+    (extent across the ray) and ``hidden`` (share of returns in a nearer thing's shadow) are
+    what a Detection reports.
     """
 
     points: np.ndarray  # (P, N_POINT_FEATURES, n_points) float32
@@ -134,6 +138,7 @@ class PieceBatch:
     count: np.ndarray
     top: np.ndarray
     width: np.ndarray
+    hidden: np.ndarray
 
     def __len__(self) -> int:
         return int(self.points.shape[0])
@@ -173,7 +178,7 @@ def piece_batch(points: np.ndarray, pieces: Sequence[np.ndarray], sensor_xy: np.
     if p == 0:
         z2 = np.zeros((0, 2))
         return PieceBatch(np.zeros((0, N_POINT_FEATURES, n), np.float32), np.zeros((0, N_PIECE_FEATURES), np.float32),
-                          z2, z2.copy(), np.zeros(0, np.int64), np.zeros(0), np.zeros(0))
+                          z2, z2.copy(), np.zeros(0, np.int64), np.zeros(0), np.zeros(0), np.zeros(0))
     counts = np.array([len(ix) for ix in pieces], dtype=np.int64)
     if counts.min() < 1:
         raise ValueError("piece_batch: every piece needs at least one point")
@@ -199,11 +204,14 @@ def piece_batch(points: np.ndarray, pieces: Sequence[np.ndarray], sensor_xy: np.
     order = np.lexsort((z, owner))  # by piece, then height; stable, so ties keep the input order
     slots = starts[:, None] + sample_slots(counts, n)
     sampled = feats[order][slots]  # (P, n, F)
-    scalars = np.stack([dist / 10.0, np.log1p(counts) / 6.0, np.minimum(visible_top, 3.0) / 3.0], axis=1)
+    shadows = ShadowTest(np.asarray(points, dtype=np.float64), sxy, sensor_z_m)
+    hidden = np.array([1.0 - float(shadows.unshadowed(pts[s:s + c]).mean()) for s, c in zip(starts, counts,
+                                                                                            strict=True)])
+    scalars = np.stack([dist / 10.0, np.log1p(counts) / 6.0, np.minimum(visible_top, 3.0) / 3.0, hidden], axis=1)
     return PieceBatch(
         points=np.ascontiguousarray(sampled.transpose(0, 2, 1), dtype=np.float32),
         scalars=scalars.astype(np.float32), centroid=centroid, ray=ray, count=counts, top=top,
-        width=hi_across - lo_across,
+        width=hi_across - lo_across, hidden=hidden,
     )
 
 
@@ -299,18 +307,31 @@ class LearnedDetector:
             torch.set_num_threads(old)
 
     def detect(self, points: np.ndarray, sensor: Pose2D, sensor_z_m: float = 0.4) -> DetectionResult:
-        """People in an odom cloud (z above ground); NaN/inf rows and empty clouds are fine."""
+        """People in an odom cloud (z above ground); NaN/inf rows and empty clouds are fine.
+
+        Each accepted piece reports the share of its returns in a nearer thing's shadow
+        (``hidden_frac``, from ``ShadowTest`` as the classical detector's) and its cells
+        (``detection_cells``, twins' cells merged into the one kept), as the classical
+        detector does, so the tracker and the costmap treat both detectors' output alike.
+        """
         prop = self.classical.proposals(points, sensor, sensor_z_m)
         batch = piece_batch(prop.points, prop.pieces, prop.sensor_xy, prop.sensor_z_m, self.model.config)
         prob, centre = self.score(batch)
-        accepted = np.flatnonzero(prob >= self.model.config.score_threshold)
+        accepted = np.flatnonzero(prob >= self.model.config.score_threshold).tolist()
+        obstacles = self.classical.obstacle_layer(prop, accepted)
+        if not accepted:
+            return DetectionResult(detections=(), obstacles=obstacles)
         dets = [
             Detection(x=float(centre[i, 0]), y=float(centre[i, 1]), n_points=int(batch.count[i]),
-                      height_m=float(batch.top[i]), width_m=float(batch.width[i]), score=float(prob[i]))
+                      height_m=float(batch.top[i]), width_m=float(batch.width[i]), score=float(prob[i]),
+                      hidden_frac=float(batch.hidden[i]))
             for i in accepted
         ]
-        obstacles = self.classical.obstacle_layer(prop, accepted.tolist())
-        return DetectionResult(detections=self.classical.suppress_twins(dets), obstacles=obstacles)
+        kept, owner = self.classical._twins(dets)  # the classical twin rule: kept, and whose cells go where
+        cells = [self.classical.piece_cells(prop, i) for i in accepted]
+        merged = tuple(np.concatenate([c for c, o in zip(cells, owner, strict=True) if o == k])
+                       for k in range(len(kept)))
+        return DetectionResult(detections=tuple(dets[k] for k in kept), obstacles=obstacles, detection_cells=merged)
 
 
 __all__ = ["FORMAT", "LearnedDetector", "PieceBatch", "PieceNet", "PointNetConfig", "load_checkpoint",

@@ -78,6 +78,8 @@ class TrackerConfig:
     evidence_motion_step: float = setting(0.5, "what walking says a scan (clutter never walks), up to "
                                           "report_evidence + 0.5", minimum=0.0)
     walking_speed_mps: float = setting(0.35, "a track this fast is walking", above=0.0)
+    twin_radius_m: float = setting(0.4, "an unseen track this close to one seen now is the same person: merged",
+                                   minimum=0.0)
     hidden_walking_speed_mps: float = setting(0.8, "... and one seen mostly through gaps must be this fast",
                                               above=0.0)
 
@@ -147,13 +149,30 @@ class _KalmanTrack:
         e = float(np.clip(self.evidence + llr, -cfg.evidence_cap, cfg.evidence_cap))
         ceiling = cfg.report_evidence + 0.5
         walking = cfg.walking_speed_mps if seen_clearly else cfg.hidden_walking_speed_mps
-        if e < ceiling and math.hypot(self.x[2], self.x[3]) >= walking:
+        if e < ceiling and math.hypot(self.x[2], self.x[3]) >= walking and (seen_clearly or self.walks_steadily()):
             e = min(e + cfg.evidence_motion_step, ceiling)
         self.evidence = e
         if self.evidence >= cfg.report_evidence:
             self.person = True
         elif self.evidence < cfg.keep_evidence:
             self.person = False
+
+    def walks_steadily(self, window_s: float = 1.5, max_residual_m: float = 0.05) -> bool:
+        """Whether the last ``window_s`` of positions lie on a straight walk (RMS residual under the limit).
+
+        A person walking behind others moves on a line at a steady pace; the visible
+        stretch of a wall between walkers' legs hops about as the gaps open and close.
+        """
+        if not self.history:
+            return False
+        t_end = self.history[-1][0]
+        pts = np.array([h for h in self.history if h[0] >= t_end - window_s])
+        if pts.shape[0] < 8:
+            return False
+        a = np.c_[pts[:, 0] - pts[:, 0].mean(), np.ones(pts.shape[0])]
+        coef, *_ = np.linalg.lstsq(a, pts[:, 1:], rcond=None)
+        resid = pts[:, 1:] - a @ coef
+        return float(np.sqrt((resid**2).sum(axis=1).mean())) < max_residual_m
 
     def predict(self, t: float, cfg: TrackerConfig) -> None:
         dt = t - self.t
@@ -289,6 +308,7 @@ class PeopleTracker:
         if sensor_xy is not None:
             self._mark_hidden([tr for tr in confirmed if tr.id not in hit],
                               [tr for tr in confirmed if tr.id in hit], z, np.asarray(sensor_xy, dtype=float), t)
+        self._merge_twins(hit)
         self._tracks = [tr for tr in self._tracks if self._alive(tr, t)]
         for zi in np.flatnonzero(unmatched):
             self._tracks.append(_KalmanTrack(self._next_id, t, z[zi], cfg, float(llr[zi])))
@@ -298,6 +318,35 @@ class PeopleTracker:
             while tr.history and tr.history[0][0] < t - cfg.history_s:
                 tr.history.popleft()
         return self.tracks()
+
+    def _merge_twins(self, hit: set[int]) -> None:
+        """One person, one track: an unseen confirmed track within ``twin_radius_m`` of one seen now merges.
+
+        Two bodies cannot stand that close, so the pair is one person whose detections a
+        younger track took over (a partly hidden body split, or the old prediction ran
+        ahead); left alone, the unseen one would coast on as a hidden ghost beside them.
+        The older ID survives, with the state of the track that is seen.
+        """
+        cfg = self.config
+        seen = [tr for tr in self._tracks if tr.confirmed and tr.id in hit]
+        gone: set[int] = set()
+        for old in [tr for tr in self._tracks if tr.confirmed and tr.id not in hit]:
+            twins = [tr for tr in seen if tr.id not in gone
+                     and math.hypot(tr.x[0] - old.x[0], tr.x[1] - old.x[1]) < cfg.twin_radius_m]
+            if not twins:
+                continue
+            new = min(twins, key=lambda tr: math.hypot(tr.x[0] - old.x[0], tr.x[1] - old.x[1]))
+            if new.id < old.id:  # the seen one is the elder: the unseen twin just goes
+                gone.add(old.id)
+                continue
+            old.x, old.p = new.x.copy(), new.p.copy()
+            old.last_hit_t, old.last_seen_t, old.misses, old.occluded = new.last_hit_t, new.last_seen_t, 0, False
+            old.hits += new.hits
+            old.evidence, old.person = max(old.evidence, new.evidence), old.person or new.person
+            gone.add(new.id)
+            hit.add(old.id)
+        if gone:
+            self._tracks = [tr for tr in self._tracks if tr.id not in gone]
 
     def tracks(self) -> tuple[Track, ...]:
         """Confirmed tracks hit recently enough to report, as immutable model Tracks."""
