@@ -104,3 +104,34 @@ def test_a_person_like_detection_is_never_in_the_costmap_even_before_it_is_repor
     obstacles = _obstacles_after(0.95, 1)  # first scan: no track reported yet
     assert not any(np.allclose(o, [3.0, 0.0]) for o in obstacles)
     assert Pose2D(0.0, 0.0, 0.0) is not None
+
+
+def test_an_unseen_track_and_a_seen_one_closer_than_two_bodies_merge_under_the_older_id():
+    """A body split in two feeds a second track; when the first goes unseen beside it, one track is left."""
+    tracker = PeopleTracker()
+    t = 0.0
+    for k in range(10):  # the body, and a sliver split off it 0.45 m away (no longer a twin of the detector's)
+        z = np.array([[2.0 + 0.1 * k, 0.0], [2.0 + 0.1 * k, 0.45]])
+        tracks = tracker.step(t, z, np.zeros(2), np.array([0.95, 0.95]))
+        t += DT
+    ids = sorted(tr.id for tr in tracks)
+    assert len(ids) == 2
+    # now only the sliver's track is fed, and it slides onto the body's line: the body's track goes unseen
+    for k in range(10, 16):
+        tracks = tracker.step(t, np.array([[2.0 + 0.1 * k, 0.1]]), np.zeros(2), np.array([0.95]))
+        t += DT
+    assert [tr.id for tr in tracks] == [ids[0]]
+    assert abs(tracks[0].y - 0.1) < 0.1
+
+
+def test_two_people_a_body_apart_do_not_merge():
+    tracker = PeopleTracker()
+    t = 0.0
+    for k in range(10):
+        z = np.array([[2.0 + 0.1 * k, 0.0], [2.0 + 0.1 * k, 0.6]])
+        tracker.step(t, z, np.zeros(2), np.array([0.95, 0.95]))
+        t += DT
+    for k in range(10, 14):  # one of them is not seen for a few scans (hidden)
+        tracks = tracker.step(t, np.array([[2.0 + 0.1 * k, 0.6]]), np.zeros(2), np.array([0.95]))
+        t += DT
+    assert len({tr.id for tr in tracks}) == 2

@@ -75,12 +75,13 @@ def test_piece_frame_is_centroid_centred_with_x_along_the_sensor_ray():
     np.testing.assert_allclose(f[3], [1.3, 1.0, 0.5, 0.0], atol=1e-6)  # under the top
     np.testing.assert_allclose(f[4], np.hypot(f[0], f[1]), atol=1e-6)
     near = 4.8  # the nearest point's range sets the visible top: 0.4 + 4.8 tan 52 deg, capped at 3 m
-    np.testing.assert_allclose(batch.scalars[0], [0.5, math.log1p(4) / 6, min(0.4 + near * math.tan(math.radians(52)),
-                                                                            3.0) / 3], rtol=1e-6)
+    visible_top = min(0.4 + near * math.tan(math.radians(52)), 3.0)
+    np.testing.assert_allclose(batch.scalars[0], [0.5, math.log1p(4) / 6, visible_top / 3, 0.0], rtol=1e-6)
     assert batch.scalars.shape == (1, N_PIECE_FEATURES)
     assert batch.count.tolist() == [4]
     assert batch.top.tolist() == [1.5]
     np.testing.assert_allclose(batch.width, [0.2], atol=1e-12)  # extent across the ray
+    assert batch.hidden.tolist() == [0.0]  # nothing nearer
 
 
 def test_piece_frame_round_trips_and_rotates_with_the_bearing():
@@ -235,6 +236,18 @@ def test_threshold_and_obstacle_layer():
     assert none.obstacles.shape[0] > 0  # the rejected body stays an obstacle
     every = LearnedDetector(_random_model()).detect(odom, Pose2D(0.0, 0.0, 0.0))
     assert len(every.detections) == 1 and every.obstacles.shape[0] == 0  # the accepted body is no obstacle
+
+
+def test_hidden_share_and_cells_ride_along_with_each_detection():
+    near, far = _body(2.0, 0.0, seed=5), _body(4.0, 0.0, seed=6)  # the far body straight behind the near one
+    res = LearnedDetector(_random_model()).detect(np.concatenate([near, far]).astype(np.float32), Pose2D(0.0, 0.0))
+    assert len(res.detections) == 2 and len(res.detection_cells) == 2
+    by_range = sorted(zip(res.detections, res.detection_cells, strict=True), key=lambda dc: dc[0].x)
+    (d_near, _), (d_far, _) = by_range
+    assert d_near.hidden_frac == 0.0 and d_far.hidden_frac > 0.5  # seen only through the near body's shadow
+    for det, cells in by_range:  # a detection's own cells, one per 0.1 m cell, none left in the obstacle layer
+        assert cells.shape[1] == 2 and np.hypot(cells[:, 0] - det.x, cells[:, 1] - det.y).max() < 0.5
+    assert res.obstacles.shape[0] == 0
 
 
 def test_detect_restores_torch_threads():

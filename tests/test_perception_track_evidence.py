@@ -131,12 +131,10 @@ def test_a_walker_shaped_like_clutter_is_never_reported():
     assert not any(_run(PeopleTracker(), 40, 0.1, speed=(1.0, 0.0)))
 
 
-def test_a_piece_seen_through_gaps_needs_a_brisker_pace_to_count_as_walking():
-    # a stretch of wall seen between walkers' legs drifts along at a fraction of their pace
-    assert not any(_run(PeopleTracker(), 40, 0.5, speed=(0.5, 0.0), hidden=True))
-    assert any(_run(PeopleTracker(), 40, 0.5, speed=(0.5, 0.0), hidden=False))
-    # a person walking behind others is seen mostly through gaps, and walks briskly
-    assert any(_run(PeopleTracker(), 40, 0.5, speed=(1.0, 0.0), hidden=True))
+def test_a_walker_seen_through_gaps_earns_no_credit_for_moving():
+    # a stretch of box face seen between walkers' legs moves with the gaps, at the walkers' pace
+    assert not any(_run(PeopleTracker(), 40, 0.5, speed=(1.0, 0.0), hidden=True))
+    assert any(_run(PeopleTracker(), 40, 0.5, speed=(1.0, 0.0), hidden=False))
     # shape evidence counts for it all the same
     assert any(_run(PeopleTracker(), 10, 0.9, speed=(1.0, 0.0), hidden=True))
 
@@ -194,7 +192,7 @@ class _Scripted:
 
 @pytest.mark.parametrize(("score", "hidden_frac", "expected"), [
     (0.5, 0.0, True),  # walking: reported
-    (0.5, HIDDEN_FRAC + 0.2, False),  # walking slowly, mostly in a shadow: no credit
+    (0.5, HIDDEN_FRAC + 0.2, False),  # walking but mostly in a shadow: no credit
     (0.5, HIDDEN_FRAC, True),  # the limit itself still counts as seen
     (0.1, 0.0, False),  # walking, shaped like clutter
     (0.9, 0.9, True),  # hidden, but shaped like a person

@@ -95,6 +95,19 @@ def test_dataset_is_cached_and_read_back_identically(tiny_data):
 
 
 @pytest.mark.slow
+def test_chunked_loss_and_prediction_equal_the_whole_batch(tiny_data):
+    _, _, data, _ = tiny_data
+    torch.manual_seed(1)
+    model = PieceNet(PointNetConfig(n_points=32)).eval()
+    whole = td.mean_loss(model, data, 1.7, chunk=10**6)
+    assert td.mean_loss(model, data, 1.7, chunk=7) == pytest.approx(whole, rel=1e-5)
+    p1, c1 = td.predict_all(model, data, chunk=10**6)
+    p2, c2 = td.predict_all(model, data, chunk=5)
+    np.testing.assert_allclose(p1, p2, rtol=1e-5)
+    np.testing.assert_allclose(c1, c2, atol=1e-6)
+
+
+@pytest.mark.slow
 def test_a_few_training_steps_lower_the_loss(tiny_data):
     _, _, data, val = tiny_data
     torch.manual_seed(0)

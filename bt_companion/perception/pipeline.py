@@ -37,7 +37,7 @@ HIDDEN_FRAC = 0.5
 # A reported track this close to a detection stands on it: the detection's cells are a person's
 # (a body's radius and the filter's lag).
 CLAIM_RADIUS_M = 0.6
-BODY_RADIUS_M = 0.3
+BODY_RADIUS_M = 0.4
 
 
 class PeoplePerception:

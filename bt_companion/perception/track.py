@@ -80,8 +80,6 @@ class TrackerConfig:
     walking_speed_mps: float = setting(0.35, "a track this fast is walking", above=0.0)
     twin_radius_m: float = setting(0.4, "an unseen track this close to one seen now is the same person: merged",
                                    minimum=0.0)
-    hidden_walking_speed_mps: float = setting(0.8, "... and one seen mostly through gaps must be this fast",
-                                              above=0.0)
 
     @classmethod
     def from_dict(cls, values: dict[str, Any]) -> TrackerConfig:
@@ -143,36 +141,18 @@ class _KalmanTrack:
         just over the reporting line, so shape evidence against it still counts in full.
         Standing still says nothing either way: people stand too, and they are told from
         clutter by their shape alone. A piece seen mostly through gaps in nearer things
-        must move faster to count as walking (``hidden_walking_speed_mps``): a stretch of
-        wall seen between walkers' legs drifts along with the gap, at a fraction of their pace.
+        earns nothing for moving: a stretch of wall or box face seen between walkers' legs
+        moves with the gaps, at the walkers' pace.
         """
         e = float(np.clip(self.evidence + llr, -cfg.evidence_cap, cfg.evidence_cap))
         ceiling = cfg.report_evidence + 0.5
-        walking = cfg.walking_speed_mps if seen_clearly else cfg.hidden_walking_speed_mps
-        if e < ceiling and math.hypot(self.x[2], self.x[3]) >= walking and (seen_clearly or self.walks_steadily()):
+        if seen_clearly and e < ceiling and math.hypot(self.x[2], self.x[3]) >= cfg.walking_speed_mps:
             e = min(e + cfg.evidence_motion_step, ceiling)
         self.evidence = e
         if self.evidence >= cfg.report_evidence:
             self.person = True
         elif self.evidence < cfg.keep_evidence:
             self.person = False
-
-    def walks_steadily(self, window_s: float = 1.5, max_residual_m: float = 0.05) -> bool:
-        """Whether the last ``window_s`` of positions lie on a straight walk (RMS residual under the limit).
-
-        A person walking behind others moves on a line at a steady pace; the visible
-        stretch of a wall between walkers' legs hops about as the gaps open and close.
-        """
-        if not self.history:
-            return False
-        t_end = self.history[-1][0]
-        pts = np.array([h for h in self.history if h[0] >= t_end - window_s])
-        if pts.shape[0] < 8:
-            return False
-        a = np.c_[pts[:, 0] - pts[:, 0].mean(), np.ones(pts.shape[0])]
-        coef, *_ = np.linalg.lstsq(a, pts[:, 1:], rcond=None)
-        resid = pts[:, 1:] - a @ coef
-        return float(np.sqrt((resid**2).sum(axis=1).mean())) < max_residual_m
 
     def predict(self, t: float, cfg: TrackerConfig) -> None:
         dt = t - self.t
