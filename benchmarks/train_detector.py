@@ -66,8 +66,9 @@ from bt_companion.perception.types import Detection
 ROOT = Path(__file__).resolve().parent.parent
 TRAIN_SEED = 1_000_000
 VAL_SEED = 2_000_000
-#: the sources whose change changes the data (the cache key hashes them)
-DATA_SOURCES = ("sim", "bt_companion/perception")
+#: the sources whose change may change the data (the cache key hashes them): the simulator, perception,
+#: the core modules both import (the folder's own files, not its subpackages), and this script (the labels)
+DATA_SOURCES = ("sim/**/*.py", "bt_companion/perception/*.py", "bt_companion/*.py", "benchmarks/train_detector.py")
 DATA_VERSION = 1
 
 
@@ -107,7 +108,7 @@ def label_pieces(batch: PieceBatch, positions: np.ndarray, truth_xy: np.ndarray,
     target = np.zeros((len(batch), 2))
     if pos.any():
         sub = PieceBatch(batch.points[pos], batch.scalars[pos], batch.centroid[pos], batch.ray[pos],
-                         batch.count[pos], batch.top[pos], batch.width[pos])
+                         batch.count[pos], batch.top[pos], batch.width[pos], batch.hidden[pos])
         target[pos] = sub.to_piece(truth_xy[match[pos]])
     return pos.astype(np.float32), target.astype(np.float32)
 
@@ -141,10 +142,12 @@ class Dataset:
     count: np.ndarray
     top: np.ndarray
     width: np.ndarray
+    hidden: np.ndarray
     sensor_xy: np.ndarray  # (S, 2)
     truth_xy: np.ndarray  # (T, 2)
     truth_scan: np.ndarray
     truth_visible: np.ndarray
+    truth_height: np.ndarray
     classical_xy: np.ndarray  # (D, 2): the classical detector's detections, for comparison
     classical_scan: np.ndarray
 
@@ -154,7 +157,7 @@ class Dataset:
 
     def batch(self, rows: np.ndarray | slice) -> PieceBatch:
         return PieceBatch(self.points[rows], self.scalars[rows], self.centroid[rows], self.ray[rows],
-                          self.count[rows], self.top[rows], self.width[rows])
+                          self.count[rows], self.top[rows], self.width[rows], self.hidden[rows])
 
     @staticmethod
     def concat(parts: Sequence[Dataset]) -> Dataset:
@@ -182,9 +185,11 @@ def scans_to_dataset(scans: Sequence, classical: ClassicalDetector, config: Poin
         for name, value in (("points", batch.points), ("scalars", batch.scalars), ("label", label),
                             ("target", target), ("centroid", batch.centroid), ("ray", batch.ray),
                             ("count", batch.count), ("top", batch.top), ("width", batch.width),
+                            ("hidden", batch.hidden),
                             ("scan", np.full(len(batch), k)), ("sensor_xy", prop.sensor_xy[None, :]),
                             ("truth_xy", sc.people_xy.reshape(-1, 2)), ("truth_scan", np.full(len(sc.people_xy), k)),
                             ("truth_visible", visible_people(prop.points, sc.people_xy, classical.config.min_points)),
+                            ("truth_height", sc.people_height_m.reshape(-1)),
                             ("classical_xy", dets), ("classical_scan", np.full(len(dets), k))):
             parts[name].append(value)
     return Dataset(**{n: np.concatenate(v) for n, v in parts.items()})
@@ -203,8 +208,8 @@ class DataSpec:
 
     def key(self) -> str:
         h = hashlib.sha256(json.dumps([DATA_VERSION, asdict(self), asdict(DetectorConfig())]).encode())
-        for folder in DATA_SOURCES:
-            for path in sorted((ROOT / folder).rglob("*.py")):
+        for pattern in DATA_SOURCES:
+            for path in sorted(ROOT.glob(pattern)):
                 h.update(path.relative_to(ROOT).as_posix().encode())
                 h.update(path.read_bytes())
         return h.hexdigest()[:16]
@@ -303,16 +308,37 @@ def train_epoch(model: PieceNet, data: Dataset, opt: torch.optim.Optimizer, batc
     return float(np.mean(losses)) if losses else math.nan
 
 
-def mean_loss(model: PieceNet, data: Dataset, pos_weight: float, reg_weight: float = 1.0) -> float:
-    """The training loss on ``data`` without augmentation (eval mode)."""
+def mean_loss(model: PieceNet, data: Dataset, pos_weight: float, reg_weight: float = 1.0, chunk: int = 4096) -> float:
+    """The training loss on ``data`` without augmentation (eval mode), in chunks to bound the memory."""
     model.eval()
+    w_sum = bce_sum = reg_sum = 0.0
+    n_pos = 0
     with torch.no_grad():
-        bce, reg = loss_terms(model, torch.from_numpy(data.points), torch.from_numpy(data.scalars),
-                              torch.from_numpy(data.label), torch.from_numpy(data.target), pos_weight)
-    return float(bce + reg_weight * reg)
+        for start in range(0, data.points.shape[0], chunk):
+            rows = slice(start, start + chunk)
+            label = torch.from_numpy(data.label[rows])
+            bce, reg = loss_terms(model, torch.from_numpy(data.points[rows]), torch.from_numpy(data.scalars[rows]),
+                                  label, torch.from_numpy(data.target[rows]), pos_weight)
+            w = float(torch.where(label > 0.5, pos_weight, 1.0).sum())
+            k = int((label > 0.5).sum())
+            w_sum, bce_sum = w_sum + w, bce_sum + float(bce) * w
+            n_pos, reg_sum = n_pos + k, reg_sum + float(reg) * k
+    return bce_sum / max(w_sum, 1e-12) + reg_weight * reg_sum / max(n_pos, 1)
+
+
+def predict_all(model: PieceNet, data: Dataset, chunk: int = 4096) -> tuple[np.ndarray, np.ndarray]:
+    """``learned.predict`` over all of ``data``, in chunks to bound the memory."""
+    parts = [predict(model.eval(), data.batch(slice(s, s + chunk))) for s in range(0, data.points.shape[0], chunk)]
+    if not parts:
+        return np.zeros(0), np.zeros((0, 2))
+    return np.concatenate([p for p, _ in parts]), np.concatenate([c for _, c in parts])
 
 
 # ---------------------------------------------------------------------------------------------- evaluation
+
+
+#: people's heights (m) the recall is broken down by: children, adults, tall adults
+HEIGHT_BINS = {"1.0-1.5 m": (0.0, 1.5), "1.5-1.9 m": (1.5, 1.9), "1.9-2.1 m": (1.9, 9.0)}
 
 
 @dataclass
@@ -362,7 +388,7 @@ class DetectionCounts:
 def evaluate(model: PieceNet, data: Dataset, classical: ClassicalDetector, range_m: float = 8.0,
              gate_m: float = 0.5) -> dict[str, dict[str, float]]:
     """Piece-level and scan-level figures of ``model`` on ``data``, and the classical detector's scan-level ones."""
-    prob, centre = predict(model.eval(), data.batch(slice(None)))
+    prob, centre = predict_all(model, data)
     thr = model.config.score_threshold
     accepted = prob >= thr
     pos = data.label > 0.5
@@ -370,6 +396,7 @@ def evaluate(model: PieceNet, data: Dataset, classical: ClassicalDetector, range
     piece = {"precision": tp / max(int(accepted.sum()), 1), "recall": tp / max(int(pos.sum()), 1),
              "pieces": float(len(pos)), "positives": float(pos.sum())}
     learned, classic = DetectionCounts(), DetectionCounts()
+    by_height = {name: DetectionCounts() for name in HEIGHT_BINS}
     piece_starts = np.searchsorted(data.scan, np.arange(data.scans + 1))
     truth_starts = np.searchsorted(data.truth_scan, np.arange(data.scans + 1))
     cls_starts = np.searchsorted(data.classical_scan, np.arange(data.scans + 1))
@@ -383,7 +410,12 @@ def evaluate(model: PieceNet, data: Dataset, classical: ClassicalDetector, range
         args = (data.truth_xy[t], data.truth_visible[t], data.sensor_xy[k], range_m, gate_m)
         learned.add(det_xy, *args)
         classic.add(data.classical_xy[cls_starts[k]:cls_starts[k + 1]], *args)
-    return {"piece": piece, "learned": learned.summary(), "classical": classic.summary()}
+        height = data.truth_height[t]
+        for name, (lo, hi) in HEIGHT_BINS.items():
+            by_height[name].add(det_xy, data.truth_xy[t], data.truth_visible[t] & (height >= lo) & (height < hi),
+                                data.sensor_xy[k], range_m, gate_m)
+    return {"piece": piece, "learned": learned.summary(), "classical": classic.summary(),
+            "learned_recall_by_height": {name: c.summary()["recall"] for name, c in by_height.items()}}
 
 
 # ---------------------------------------------------------------------------------------------- main
@@ -487,6 +519,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                                config.n_points, config.fov_up_deg),
              "val": DataSpec(args.val_seed, args.val_scenes, args.scans_per_scene, args.label_gate_m,
                              config.n_points, config.fov_up_deg)}
+    data_key = specs["train"].key()  # the code the data came from, as it was when the run started
     data = {name: build_dataset(spec, workers, cache, name) for name, spec in specs.items()}
     t_data = time.perf_counter() - t0
     for name, d in data.items():
@@ -522,6 +555,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         tag = "held out" if name == "val" else "in-sample"
         print(f"{name} ({tag}): learned {_fmt(final[name]['learned'])}", flush=True)
         print(f"{name} ({tag}): classical {_fmt(final[name]['classical'])}", flush=True)
+        heights = ", ".join(f"{k} {v:.3f}" for k, v in final[name]["learned_recall_by_height"].items())
+        print(f"{name} ({tag}): learned recall by height: {heights}", flush=True)
     meta = {
         "trained_by": "benchmarks/train_detector.py",
         "train_seeds": [args.train_seed, args.train_seed + args.train_scenes - 1],
@@ -530,8 +565,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         "lr": args.lr, "seed": args.seed, "label_gate_m": args.label_gate_m,
         "train_pieces": int(data["train"].points.shape[0]), "val_pieces": int(data["val"].points.shape[0]),
         "val_detection": {k: round(float(v), 4) for k, v in final["val"]["learned"].items()},
+        "val_recall_by_height": {k: round(float(v), 4) for k, v in final["val"]["learned_recall_by_height"].items()},
         "train_detection": {k: round(float(v), 4) for k, v in final["train"]["learned"].items()},
-        "data_key": specs["train"].key(),
+        "data_key": data_key,
     }
     args.out.parent.mkdir(parents=True, exist_ok=True)
     save_checkpoint(model, args.out, extra=meta)

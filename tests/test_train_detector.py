@@ -122,4 +122,5 @@ def test_a_few_training_steps_lower_the_loss(tiny_data):
     after = td.mean_loss(model, data, pos_weight)
     assert after < 0.5 * before, (before, after)
     ev = td.evaluate(model, val, ClassicalDetector())
-    assert set(ev) == {"piece", "learned", "classical"} and 0.0 <= ev["piece"]["recall"] <= 1.0
+    assert set(ev) == {"piece", "learned", "classical", "learned_recall_by_height"}
+    assert 0.0 <= ev["piece"]["recall"] <= 1.0

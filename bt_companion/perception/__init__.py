@@ -3,7 +3,7 @@
 ``PeoplePerception`` (pipeline.py) runs both on a sensor-frame scan; the DetectPeople skill,
 ``bt-companion eval-perception`` and benchmarks/bench_perception.py all go through it.
 Detectors follow the ``Detector`` protocol (types.py); ``make_detector`` picks the classical
-one (default) or the learned PointPillars-style slot (learned.py, imports torch on demand).
+one (default) or the learned PointNet piece classifier (learned.py, shipped weights; imports torch on demand).
 """
 
 from bt_companion.perception.detect import ClassicalDetector, DetectorConfig

@@ -330,7 +330,7 @@ class ClassicalDetector:
             detections.append(det)
             accepted.append(i)
         self.memory.add(props.points, props.weights)
-        kept, owner = self._twins(detections)
+        kept, owner = self.twins(detections)
         cells = [self.piece_cells(props, i) for i in accepted]
         merged = tuple(np.concatenate([cells[j] for j in range(len(cells)) if owner[j] == k] or [np.zeros((0, 2))])
                        for k in range(len(kept)))
@@ -379,10 +379,10 @@ class ClassicalDetector:
         Splitting a partly hidden body can leave a sliver beside it; as a detection of its
         own it would feed a spurious track, or be taken by a hidden neighbour's track.
         """
-        kept, _ = self._twins(detections)
+        kept, _ = self.twins(detections)
         return tuple(detections[k] for k in kept)
 
-    def _twins(self, detections: Sequence[Detection]) -> tuple[list[int], list[int]]:
+    def twins(self, detections: Sequence[Detection]) -> tuple[list[int], list[int]]:
         """Indices of the detections kept (in input order), and for each detection the kept one it is part of."""
         min_sep = self.config.person_min_separation_m
         keep: list[int] = []
@@ -457,7 +457,7 @@ class ClassicalDetector:
                 pts[:, 2] -= pts[:, 0] * coef[0] + pts[:, 1] * coef[1] + coef[2]
         else:
             pts = raw[:, :3]
-        with np.errstate(invalid="ignore"):  # NaN compares False: the masks drop NaN/inf rows
+        with np.errstate(invalid="ignore", over="ignore"):  # NaN compares False: the masks drop NaN/inf rows
             dx = pts[:, 0] - np.float32(sensor.x)
             dy = pts[:, 1] - np.float32(sensor.y)
             r2 = dx * dx + dy * dy
