@@ -187,7 +187,9 @@ class _KalmanTrack:
     def update(self, z: np.ndarray, cfg: TrackerConfig) -> None:
         r = cfg.meas_std_m**2
         y, s = self.innovation(z, r)
-        k = self.p[:, :2] @ np.linalg.inv(s)
+        det = s[0, 0] * s[1, 1] - s[0, 1] * s[1, 0]  # a 2x2 inverse in closed form: linalg.inv costs 10x
+        s_inv = np.array([[s[1, 1], -s[0, 1]], [-s[1, 0], s[0, 0]]]) / det
+        k = self.p[:, :2] @ s_inv
         self.x = self.x + k @ y
         self.p = self._joseph(k, r)
         speed = math.hypot(self.x[2], self.x[3])
@@ -203,9 +205,8 @@ class _KalmanTrack:
 
     def _joseph(self, k: np.ndarray, r: float) -> np.ndarray:
         """Joseph-form covariance update: stays symmetric positive definite over long runs."""
-        h = np.zeros((2, 4))
-        h[0, 0] = h[1, 1] = 1.0
-        a = np.eye(4) - k @ h
+        a = np.eye(4)
+        a[:, :2] -= k  # I - K H, with H picking the position
         return a @ self.p @ a.T + r * (k @ k.T)
 
 
