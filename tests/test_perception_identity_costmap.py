@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 
 from bt_companion.io import SensorExtrinsic
-from bt_companion.model import Pose2D, RobotState
+from bt_companion.model import RobotState
 from bt_companion.perception.pipeline import BODY_RADIUS_M, CLAIM_RADIUS_M, PeoplePerception
 from bt_companion.perception.track import PeopleTracker, TrackerConfig
 from bt_companion.perception.types import Detection, DetectionResult
@@ -44,9 +44,8 @@ def test_a_stranger_born_far_from_any_unseen_track_gets_a_new_id():
     for _ in range(10):
         tracks = tracker.step(t, np.array([[6.0, 3.0]]), np.zeros(2), np.array([0.95]))
         t += DT
-    assert len(tracks) == 2 or [tr.id for tr in tracks] != [1]
-    assert any(abs(tr.x - 6.0) < 0.1 for tr in tracks)
-    assert {tr.id for tr in tracks if abs(tr.x - 6.0) < 0.1} != {1}
+    stranger = [tr for tr in tracks if abs(tr.x - 6.0) < 0.1]
+    assert len(stranger) == 1 and stranger[0].id != 1
 
 
 def test_two_walkers_side_by_side_keep_two_ids():
@@ -103,7 +102,6 @@ def test_a_reported_person_leaves_no_cell_within_a_body_radius():
 def test_a_person_like_detection_is_never_in_the_costmap_even_before_it_is_reported():
     obstacles = _obstacles_after(0.95, 1)  # first scan: no track reported yet
     assert not any(np.allclose(o, [3.0, 0.0]) for o in obstacles)
-    assert Pose2D(0.0, 0.0, 0.0) is not None
 
 
 def test_an_unseen_track_and_a_seen_one_closer_than_two_bodies_merge_under_the_older_id():
