@@ -134,7 +134,7 @@ class DetectorConfig:
                                     above=0.0, maximum=0.95)
     min_head_returns: float = setting(2.0, "shape evidence only where a head would get this many returns",
                                       minimum=0.0)
-    memory_scans: int = setting(10, "past scans a static piece's shape is judged on as well (0: this scan only)",
+    memory_scans: int = setting(5, "past scans a static piece's shape is judged on as well (0: this scan only)",
                                 minimum=0)
     min_person_score: float = setting(0.05, "pieces judged less likely a person than this are obstacles",
                                       minimum=0.0, maximum=0.5)

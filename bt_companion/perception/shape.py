@@ -194,8 +194,8 @@ class ScanMemory:
 
     One sparse scan of a far pole or a far standing person holds a dozen returns, too few
     for the head step. The sensor's pattern does not repeat, so the next scans fall
-    between the earlier ones: a thing that stands still is sampled ten times as densely
-    by the last second of scans. ``around`` gathers the remembered returns in the cells a
+    between the earlier ones: a thing that stands still is sampled five times as densely
+    by the last half second of scans (``memory_scans``). ``around`` gathers the remembered returns in the cells a
     piece covers now: for a static thing that is all of its past returns, for a walker
     only the last scan or two (it was elsewhere before), so nobody is smeared over a
     place they left. Counts add up over the scans, in the same proportion in every band.
