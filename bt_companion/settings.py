@@ -129,6 +129,8 @@ def check_settings(obj: Any) -> None:
             if decl.nullable:
                 continue
             raise ValueError(f"{cls.__name__}.{name} may not be None")
+        if decl.base_type is int and isinstance(value, float):  # a float count fails later, far from here
+            raise ValueError(f"{cls.__name__}.{name} must be a whole number, got {value!r}")
         why = decl.info.problem(value)
         if why is not None:
             raise ValueError(f"{cls.__name__}.{name} {why}, got {value!r}")

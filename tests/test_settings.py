@@ -74,3 +74,11 @@ def test_schema_and_listing_show_the_open_bound() -> None:
     assert spec.describe()["above"] == 0.0
     schema = _param_schema(spec)
     assert schema["exclusiveMinimum"] == 0.0 and schema["maximum"] == 10.0 and schema["type"] == "number"
+
+
+def test_an_integer_setting_refuses_a_float_at_construction():
+    from bt_companion.perception.detect import DetectorConfig
+
+    with pytest.raises(ValueError, match=r"memory_scans must be a whole number, got 5\.0"):
+        DetectorConfig(memory_scans=5.0)  # type: ignore[arg-type]
+    assert DetectorConfig(memory_scans=5).memory_scans == 5
