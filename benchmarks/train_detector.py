@@ -49,7 +49,6 @@ from pathlib import Path
 
 import numpy as np
 import torch
-from scipy.optimize import linear_sum_assignment
 
 from bt_companion.perception.detect import ClassicalDetector, DetectorConfig
 from bt_companion.perception.factory import default_weights_path
@@ -61,6 +60,7 @@ from bt_companion.perception.learned import (
     predict,
     save_checkpoint,
 )
+from bt_companion.perception.metrics import gated_assignment
 from bt_companion.perception.types import Detection
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -107,9 +107,7 @@ def label_pieces(batch: PieceBatch, positions: np.ndarray, truth_xy: np.ndarray,
     pos = match >= 0
     target = np.zeros((len(batch), 2))
     if pos.any():
-        sub = PieceBatch(batch.points[pos], batch.scalars[pos], batch.centroid[pos], batch.ray[pos],
-                         batch.count[pos], batch.top[pos], batch.width[pos], batch.hidden[pos])
-        target[pos] = sub.to_piece(truth_xy[match[pos]])
+        target[pos] = batch.take(pos).to_piece(truth_xy[match[pos]])
     return pos.astype(np.float32), target.astype(np.float32)
 
 
@@ -156,8 +154,8 @@ class Dataset:
         return int(self.sensor_xy.shape[0])
 
     def batch(self, rows: np.ndarray | slice) -> PieceBatch:
-        return PieceBatch(self.points[rows], self.scalars[rows], self.centroid[rows], self.ray[rows],
-                          self.count[rows], self.top[rows], self.width[rows], self.hidden[rows])
+        return PieceBatch(self.points, self.scalars, self.centroid, self.ray, self.count, self.top, self.width,
+                          self.hidden).take(rows)
 
     @staticmethod
     def concat(parts: Sequence[Dataset]) -> Dataset:
@@ -360,14 +358,10 @@ class DetectionCounts:
         t_in = np.linalg.norm(truth_xy - sensor_xy, axis=1) <= range_m
         det_hit = np.zeros(det_xy.shape[0], dtype=bool)
         truth_hit = np.zeros(truth_xy.shape[0], dtype=bool)
-        if det_xy.shape[0] and truth_xy.shape[0]:
-            d = np.linalg.norm(det_xy[:, None, :] - truth_xy[None, :, :], axis=2)
-            rows, cols = linear_sum_assignment(np.where(d <= gate_m, d, 1e6))
-            for r, c in zip(rows, cols, strict=True):
-                if d[r, c] <= gate_m:
-                    det_hit[r] = truth_hit[c] = True
-                    if t_in[c] and visible[c]:
-                        self.error_sum_m += float(d[r, c])
+        for r, c, dist in gated_assignment(det_xy, truth_xy, gate_m):
+            det_hit[r] = truth_hit[c] = True
+            if t_in[c] and visible[c]:
+                self.error_sum_m += dist
         self.detections += int(d_in.sum())
         self.matched_detections += int((d_in & det_hit).sum())
         self.visible += int((t_in & visible).sum())

@@ -308,6 +308,8 @@ class ClassicalDetector:
             det = self._gate_and_centre(props.points[piece], props.sensor_xy, props.sensor_z_m)
             if det is not None:
                 gated.append((i, det))
+        clear_masks: list[np.ndarray] = []
+        remembered: list[tuple[np.ndarray, np.ndarray]] = []
         if gated:
             shadows = ShadowTest(props.points, props.sensor_xy, props.sensor_z_m)
             weights = props.weights if props.weights is not None else np.ones(props.points.shape[0])
@@ -315,8 +317,7 @@ class ClassicalDetector:
             clear_idx = [props.pieces[i][m] for (i, _), m in zip(gated, clear_masks, strict=True)]
             remembered = self.memory.around_many([props.points[c] for c in clear_idx],
                                                  [weights[c] for c in clear_idx])
-        for (i, det), mask, (clear, clear_w) in zip(gated, clear_masks if gated else [], remembered if gated else [],
-                                                    strict=True):
+        for (i, det), mask, (clear, clear_w) in zip(gated, clear_masks, remembered, strict=True):
             llr = 0.0
             if clear.shape[0] >= cfg.min_points and top_in_view(clear, props.sensor_xy, props.sensor_z_m,
                                                                  cfg.fov_up_deg, cfg.top_margin_m):
@@ -330,12 +331,22 @@ class ClassicalDetector:
             detections.append(det)
             accepted.append(i)
         self.memory.add(props.points, props.weights)
+        return self.result(props, detections, accepted)
+
+    def result(self, proposals: Proposals, detections: Sequence[Detection], accepted: Sequence[int]
+               ) -> DetectionResult:
+        """The answer for a scan whose pieces ``accepted`` became ``detections`` (same order).
+
+        Twins are merged (the smaller one's cells go with the detection kept), the accepted
+        pieces' cells ride along with their detections and the rest is the obstacle layer.
+        Both detectors end a scan here.
+        """
         kept, owner = self.twins(detections)
-        cells = [self.piece_cells(props, i) for i in accepted]
-        merged = tuple(np.concatenate([cells[j] for j in range(len(cells)) if owner[j] == k] or [np.zeros((0, 2))])
+        cells = [self.piece_cells(proposals, i) for i in accepted]
+        merged = tuple(np.concatenate([c for c, o in zip(cells, owner, strict=True) if o == k] or [np.zeros((0, 2))])
                        for k in range(len(kept)))
         return DetectionResult(detections=tuple(detections[k] for k in kept),
-                               obstacles=self.obstacle_layer(props, accepted), detection_cells=merged)
+                               obstacles=self.obstacle_layer(proposals, accepted), detection_cells=merged)
 
     def proposals(self, points: np.ndarray, sensor: Pose2D, sensor_z_m: float = 0.4) -> Proposals:
         """Person-sized pieces of a scan that pass the permissive gates, for a classifier to judge.
@@ -615,8 +626,7 @@ class ClassicalDetector:
                 if float(span.max() - span.min()) > cfg.person_width_per_height * top + cfg.person_width_slack_m:
                     return None
         cx, cy = self.centre(xy, sensor_xy, mean)
-        score = min(1.0, n / (4.0 * cfg.min_points))
-        return Detection(x=cx, y=cy, n_points=n, height_m=top, width_m=width, score=score)
+        return Detection(x=cx, y=cy, n_points=n, height_m=top, width_m=width)  # score: from the shape, in detect
 
     def centre(self, xy: np.ndarray, sensor_xy: np.ndarray, mean: np.ndarray | None = None) -> tuple[float, float]:
         """Body centre from its visible side: the centroid pushed back along the ray.

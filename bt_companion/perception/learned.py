@@ -145,6 +145,10 @@ class PieceBatch:
     def __len__(self) -> int:
         return int(self.points.shape[0])
 
+    def take(self, rows: np.ndarray | slice) -> PieceBatch:
+        """The pieces ``rows`` picks (an index, a mask or a slice), as a batch of their own."""
+        return PieceBatch(*(getattr(self, f.name)[rows] for f in fields(self)))
+
     def to_odom(self, offset: np.ndarray) -> np.ndarray:
         """Offsets (P, 2) in each piece's frame -> points (P, 2) in odom."""
         u = self.ray
@@ -321,20 +325,13 @@ class LearnedDetector:
         batch = piece_batch(prop.points, prop.pieces, prop.sensor_xy, prop.sensor_z_m, self.model.config)
         prob, centre = self.score(batch)
         accepted = np.flatnonzero(prob >= self.model.config.score_threshold).tolist()
-        obstacles = self.classical.obstacle_layer(prop, accepted)
-        if not accepted:
-            return DetectionResult(detections=(), obstacles=obstacles)
         dets = [
             Detection(x=float(centre[i, 0]), y=float(centre[i, 1]), n_points=int(batch.count[i]),
                       height_m=float(batch.top[i]), width_m=float(batch.width[i]), score=float(prob[i]),
                       hidden_frac=float(batch.hidden[i]))
             for i in accepted
         ]
-        kept, owner = self.classical.twins(dets)  # the classical twin rule: kept, and whose cells go where
-        cells = [self.classical.piece_cells(prop, i) for i in accepted]
-        merged = tuple(np.concatenate([c for c, o in zip(cells, owner, strict=True) if o == k])
-                       for k in range(len(kept)))
-        return DetectionResult(detections=tuple(dets[k] for k in kept), obstacles=obstacles, detection_cells=merged)
+        return self.classical.result(prop, dets, accepted)  # the classical twin rule and cells
 
 
 __all__ = ["FORMAT", "LearnedDetector", "PieceBatch", "PieceNet", "PointNetConfig", "load_checkpoint",

@@ -28,6 +28,15 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 
+def gated_assignment(a_xy: np.ndarray, b_xy: np.ndarray, gate_m: float) -> list[tuple[int, int, float]]:
+    """Minimum-cost one-to-one pairs (i, j, distance) of points a and b no farther apart than ``gate_m``."""
+    if a_xy.shape[0] == 0 or b_xy.shape[0] == 0:
+        return []
+    d = np.linalg.norm(a_xy[:, None, :] - b_xy[None, :, :], axis=2)
+    rows, cols = linear_sum_assignment(np.where(d <= gate_m, d, 1e6))
+    return [(int(r), int(c), float(d[r, c])) for r, c in zip(rows, cols, strict=True) if d[r, c] <= gate_m]
+
+
 @dataclass
 class _PersonState:
     last_track: int | None = None
@@ -77,13 +86,9 @@ class TrackingScore:
         g_in = np.linalg.norm(truth_xy - origin_xy, axis=1) <= self.range_m
         match_of_truth = np.full(truth_xy.shape[0], -1)
         track_matched = np.zeros(track_xy.shape[0], dtype=bool)
-        if track_xy.shape[0] and truth_xy.shape[0]:
-            d = np.linalg.norm(truth_xy[:, None, :] - track_xy[None, :, :], axis=2)
-            rows, cols = linear_sum_assignment(np.where(d <= self.gate_m, d, 1e6))
-            for r, c in zip(rows, cols, strict=True):
-                if d[r, c] <= self.gate_m:
-                    match_of_truth[r] = c
-                    track_matched[c] = True
+        for r, c, _ in gated_assignment(truth_xy, track_xy, self.gate_m):
+            match_of_truth[r] = c
+            track_matched[c] = True
         self.tracks_in_range += int(t_in.sum())
         self.tracks_matched += int((t_in & track_matched).sum())
         self.people_in_range += int(g_in.sum())
