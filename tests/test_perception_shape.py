@@ -343,23 +343,57 @@ def test_memory_reset_and_zero_scans_remember_nothing():
     assert np.array_equal(none.around(piece, np.ones(1))[0], piece)
 
 
-def test_memory_around_many_matches_around_piece_by_piece():
+def test_memory_around_many_gathers_every_remembered_return_in_each_pieces_cells():
     rng = np.random.default_rng(2)
     mem = ScanMemory(scans=4, cell_m=0.1)
-    for _ in range(4):
+    clouds = []
+    for _ in range(5):  # one more than the memory holds: the oldest is forgotten
         cloud = np.c_[rng.uniform(-2, 2, (400, 2)), rng.uniform(0.2, 1.8, 400)]
-        mem.add(cloud, rng.integers(1, 4, 400).astype(float))
+        w = rng.integers(1, 4, 400).astype(float)
+        mem.add(cloud, w)
+        clouds.append((cloud, w))
     pieces = [np.c_[rng.uniform(-0.3, 0.3, (20, 2)) + c, rng.uniform(0.2, 1.8, 20)]
               for c in ([0.0, 0.0], [1.0, -1.0], [-1.5, 1.2])]
     pieces.insert(1, np.zeros((0, 3)))
-    weights = [np.ones(p.shape[0]) for p in pieces]
+    weights = [np.full(p.shape[0], 7.0) for p in pieces]
     many = mem.around_many(pieces, weights)
     assert len(many) == len(pieces)
-    for (pts, w), piece, wt in zip(many, pieces, weights, strict=True):
-        one_pts, one_w = mem.around(piece, wt)
-        assert np.array_equal(pts, one_pts) and np.array_equal(w, one_w)
+
+    def cells(xy: np.ndarray) -> set[tuple[int, int]]:
+        return {(int(i), int(j)) for i, j in np.floor(xy / 0.1).astype(int)}
+
+    for (pts, w), piece in zip(many, pieces, strict=True):
+        n = piece.shape[0]
+        assert np.array_equal(pts[:n], piece) and np.all(w[:n] == 7.0)  # the piece's own returns first
+        own = cells(piece[:, :2])
+        expected = [(tuple(q), wq) for cloud, cw in clouds[1:] for q, wq in zip(cloud, cw, strict=True)
+                    if (int(math.floor(q[0] / 0.1)), int(math.floor(q[1] / 0.1))) in own]
+        got = [(tuple(q), wq) for q, wq in zip(pts[n:], w[n:], strict=True)]
+        assert sorted(got) == sorted(expected)
+        assert mem.around(piece, np.full(n, 7.0))[0].shape == pts.shape
     assert many[1][0].shape == (0, 3)  # an empty piece gathers nothing
     assert all(m[0].shape[0] > p.shape[0] for m, p in zip(many, pieces, strict=True) if p.shape[0])
+
+
+def test_unshadowed_many_agrees_with_one_piece_at_a_time():
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        pieces = []
+        for _ in range(int(rng.integers(1, 8))):
+            r, b = rng.uniform(1.0, 9.0), rng.uniform(-math.pi, math.pi)
+            centre = np.array([r * math.cos(b), r * math.sin(b)])
+            pieces.append(np.c_[centre + rng.normal(0, 0.12, (30, 2)), rng.uniform(0.2, 1.9, 30)])
+        scene = np.concatenate(pieces)
+        shadows = ShadowTest(scene, np.zeros(2), SENSOR_Z)
+        masks = shadows.unshadowed_many(pieces)
+        assert len(masks) == len(pieces)
+        for mask, piece in zip(masks, pieces, strict=True):
+            assert np.array_equal(mask, shadows.unshadowed(piece))
+    piece, ys = _wide_piece(5.0)
+    pole = _column(3.0, 0.0, 2.0)
+    masks = ShadowTest(np.concatenate([piece, pole]), np.zeros(2), SENSOR_Z).unshadowed_many([piece, pole])
+    assert np.array_equal(masks[0], np.abs(ys) > 0.07) and masks[1].all()
+    assert ShadowTest(piece, np.zeros(2), SENSOR_Z).unshadowed_many([]) == []
 
 
 # -- logistic --------------------------------------------------------------------------

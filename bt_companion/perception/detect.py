@@ -69,6 +69,7 @@ from scipy.spatial import cKDTree
 
 from bt_companion.arrays import column_min, finite_rows_mask
 from bt_companion.model import Pose2D
+from bt_companion.perception.piece_stats import piece_stats
 from bt_companion.perception.shape import ScanMemory, ShadowTest, head_step_evidence, logistic, top_in_view
 from bt_companion.perception.types import Detection, DetectionResult
 from bt_companion.settings import check_settings, setting
@@ -303,17 +304,13 @@ class ClassicalDetector:
         cfg = self.config
         accepted: list[int] = []
         detections: list[Detection] = []
-        gated: list[tuple[int, Detection]] = []
-        for i, piece in enumerate(props.pieces):
-            det = self._gate_and_centre(props.points[piece], props.sensor_xy, props.sensor_z_m)
-            if det is not None:
-                gated.append((i, det))
+        gated = self._gate(props)
         clear_masks: list[np.ndarray] = []
         remembered: list[tuple[np.ndarray, np.ndarray]] = []
         if gated:
             shadows = ShadowTest(props.points, props.sensor_xy, props.sensor_z_m)
             weights = props.weights if props.weights is not None else np.ones(props.points.shape[0])
-            clear_masks = [shadows.unshadowed(props.points[props.pieces[i]]) for i, _ in gated]
+            clear_masks = shadows.unshadowed_many([props.points[props.pieces[i]] for i, _ in gated])
             clear_idx = [props.pieces[i][m] for (i, _), m in zip(gated, clear_masks, strict=True)]
             remembered = self.memory.around_many([props.points[c] for c in clear_idx],
                                                  [weights[c] for c in clear_idx])
@@ -478,9 +475,10 @@ class ClassicalDetector:
             )
         pts = pts[keep].astype(np.float64)
         if cfg.voxel_m > 0 and pts.shape[0]:
-            v = np.floor(pts / cfg.voxel_m).astype(np.int64)
-            v -= column_min(v)
-            key = (v[:, 0] * (v[:, 1].max() + 1) + v[:, 1]) * (v[:, 2].max() + 1) + v[:, 2]
+            # one column at a time: numpy's strided (N, 3) loops cost several times as much
+            cols = [np.floor(pts[:, j] / cfg.voxel_m).astype(np.int64) for j in range(3)]
+            cols = [c - c.min() for c in cols]
+            key = (cols[0] * (int(cols[1].max()) + 1) + cols[1]) * (int(cols[2].max()) + 1) + cols[2]
             o = np.argsort(key)  # unstable is fine: any point of a voxel may stand for it
             ks = key[o]
             first = np.ones(ks.shape[0], dtype=bool)
@@ -588,48 +586,53 @@ class ClassicalDetector:
         return [part for part in np.split(order, cuts) if part.size]
 
     # -- gating and centre ---------------------------------------------------------
-    def _gate_and_centre(self, pts: np.ndarray, sensor_xy: np.ndarray, sensor_z_m: float) -> Detection | None:
-        """A Detection when ``pts`` are person-shaped, else None (cheapest tests first)."""
+    def _gate(self, proposals: Proposals) -> list[tuple[int, Detection]]:
+        """The pieces that are person-shaped, with their Detection (score: from the shape, in detect).
+
+        Every gate is asked of all pieces at once (``piece_stats``): the count; the top and
+        bottom; the top reaching a person's height or, close by, the field of view's top; the
+        vertical extent; a curved, not flat, footprint; the width; and, with the top in view,
+        the upper half's width for the height.
+        """
         cfg = self.config
-        n = pts.shape[0]
-        if n < cfg.min_points:
-            return None
-        z = pts[:, 2]
-        top, bottom = float(z.max()), float(z.min())
-        if top > cfg.person_max_top_m or bottom > cfg.person_max_bottom_m:
-            return None
-        xy = pts[:, :2]
-        rel = xy - sensor_xy
-        near = math.sqrt(float(np.einsum("ij,ij->i", rel, rel).min()))
-        visible_top = sensor_z_m + near * math.tan(math.radians(cfg.fov_up_deg))
-        if top < min(cfg.person_min_top_m, visible_top - cfg.top_margin_m):
-            return None
-        if top - bottom < min(cfg.person_min_span_m, visible_top - cfg.ground_z_m - cfg.top_margin_m):
-            return None
-        mean, _, minor, axis = _pca2(xy)
-        if minor < cfg.person_min_thickness_m:
-            return None
-        along = (xy - mean) @ axis
-        width = float(along.max() - along.min())
+        if not proposals.pieces:
+            return []
+        st = piece_stats(proposals.points, proposals.pieces, proposals.sensor_xy, proposals.sensor_z_m,
+                         cfg.fov_up_deg, cfg.top_margin_m)
+        visible_top = proposals.sensor_z_m + st.near * math.tan(math.radians(cfg.fov_up_deg))
         # With the top of the body out of view, height tells a person from a pillar no more,
         # and only the width can: a body is at most shoulder-wide.
-        head_in_view = top_in_view(pts, sensor_xy, sensor_z_m, cfg.fov_up_deg, cfg.top_margin_m)
-        max_width = cfg.person_max_width_m if head_in_view else cfg.person_max_width_near_m
-        if width > max_width or width < cfg.person_min_width_m:
-            return None
-        if head_in_view:
-            # A body is about a quarter as wide as it is tall (children and tall adults alike);
-            # a bin, a pillar or a box face of a person's height is two or three times wider.
-            upper = xy[z >= 0.5 * top]
-            if upper.shape[0] >= 2:
-                span = (upper - upper.mean(axis=0)) @ axis
-                if float(span.max() - span.min()) > cfg.person_width_per_height * top + cfg.person_width_slack_m:
-                    return None
-        cx, cy = self.centre(xy, sensor_xy, mean)
-        return Detection(x=cx, y=cy, n_points=n, height_m=top, width_m=width)  # score: from the shape, in detect
+        max_width = np.where(st.top_in_view, cfg.person_max_width_m, cfg.person_max_width_near_m)
+        # A body is about a quarter as wide as it is tall (children and tall adults alike);
+        # a bin, a pillar or a box face of a person's height is two or three times wider.
+        too_wide_above = st.top_in_view & (st.upper_count >= 2) & (
+            st.upper_width > cfg.person_width_per_height * st.top + cfg.person_width_slack_m)
+        ok = (
+            (st.count >= cfg.min_points)
+            & (st.top <= cfg.person_max_top_m) & (st.bottom <= cfg.person_max_bottom_m)
+            & (st.top >= np.minimum(cfg.person_min_top_m, visible_top - cfg.top_margin_m))
+            & (st.top - st.bottom >= np.minimum(cfg.person_min_span_m,
+                                                visible_top - cfg.ground_z_m - cfg.top_margin_m))
+            & (st.minor >= cfg.person_min_thickness_m)
+            & (st.width <= max_width) & (st.width >= cfg.person_min_width_m)
+            & ~too_wide_above
+        )
+        centres = self._centres(st.mean, st.half_across, proposals.sensor_xy)
+        return [(int(i), Detection(x=float(centres[i, 0]), y=float(centres[i, 1]), n_points=int(st.count[i]),
+                                   height_m=float(st.top[i]), width_m=float(st.width[i])))
+                for i in np.flatnonzero(ok)]
 
     def centre(self, xy: np.ndarray, sensor_xy: np.ndarray, mean: np.ndarray | None = None) -> tuple[float, float]:
-        """Body centre from its visible side: the centroid pushed back along the ray.
+        """Body centre of one piece's footprint ``xy`` (see ``_centres``)."""
+        mean = xy.mean(axis=0) if mean is None else mean
+        ray = mean - sensor_xy
+        u = ray / max(float(np.hypot(*ray)), 1e-12)
+        lateral = (xy - mean) @ np.array([-u[1], u[0]])
+        c = self._centres(mean[None, :], np.array([0.5 * float(lateral.max() - lateral.min())]), sensor_xy)
+        return float(c[0, 0]), float(c[0, 1])
+
+    def _centres(self, mean: np.ndarray, half_across: np.ndarray, sensor_xy: np.ndarray) -> np.ndarray:
+        """Body centres (K, 2) from their visible sides: the centroids pushed back along the ray.
 
         A body is close to an ellipse (``body_half_width_m`` across the shoulders,
         ``body_half_depth_m`` chest to back). Seen from afar, the returns of an ellipse
@@ -637,22 +640,18 @@ class ClassicalDetector:
         the centre. ``h`` follows from the visible half width ``w`` across the ray: the
         product of the two support widths of an ellipse seen along an axis is the product
         of its semi-axes, so ``h ~ half_width * half_depth / w`` (broad side in view:
-        shallow; flank in view: deep), clipped to the body's semi-axes.
+        shallow; flank in view: deep), clipped to the body's semi-axes. A centroid at the
+        sensor itself stays where it is.
         """
         cfg = self.config
-        mean = xy.mean(axis=0) if mean is None else mean
         ray = mean - sensor_xy
-        dist = float(np.hypot(*ray))
-        if dist < 1e-6:
-            return float(mean[0]), float(mean[1])
-        u = ray / dist
-        lateral = (xy - mean) @ np.array([-u[1], u[0]])
-        w = 0.5 * float(lateral.max() - lateral.min())
+        dist = np.hypot(ray[:, 0], ray[:, 1])
+        u = ray / np.maximum(dist, 1e-12)[:, None]
         lo = min(cfg.body_half_depth_m, cfg.body_half_width_m)
         hi = max(cfg.body_half_depth_m, cfg.body_half_width_m)
-        h = float(np.clip(cfg.body_half_width_m * cfg.body_half_depth_m / max(w, 1e-3), lo, hi))
-        c = mean + (math.pi / 4.0) * h * u
-        return float(c[0]), float(c[1])
+        h = np.clip(cfg.body_half_width_m * cfg.body_half_depth_m / np.maximum(half_across, 1e-3), lo, hi)
+        shift = np.where(dist < 1e-6, 0.0, (math.pi / 4.0) * h)
+        return mean + shift[:, None] * u
 
 
 __all__ = ["ClassicalDetector", "DetectorConfig", "Proposals", "finite_rows", "fit_ground_plane", "grid_cells"]

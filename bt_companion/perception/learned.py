@@ -211,8 +211,8 @@ def piece_batch(points: np.ndarray, pieces: Sequence[np.ndarray], sensor_xy: np.
     slots = starts[:, None] + sample_slots(counts, n)
     sampled = feats[order][slots]  # (P, n, F)
     shadows = ShadowTest(np.asarray(points, dtype=np.float64), sxy, sensor_z_m)
-    hidden = np.array([1.0 - float(shadows.unshadowed(pts[s:s + c]).mean()) for s, c in zip(starts, counts,
-                                                                                            strict=True)])
+    masks = shadows.unshadowed_many([pts[s:s + c] for s, c in zip(starts, counts, strict=True)])
+    hidden = np.array([1.0 - float(m.mean()) for m in masks])
     scalars = np.stack([dist / 10.0, np.log1p(counts) / 6.0, np.minimum(visible_top, 3.0) / 3.0, hidden], axis=1)
     return PieceBatch(
         points=np.ascontiguousarray(sampled.transpose(0, 2, 1), dtype=np.float32),

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import math
 from collections import deque
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -160,6 +161,27 @@ class ShadowTest:
         gap = np.abs(wrap_pi(bearing[:, None] - b_o[None, :]))
         return ~np.any(gap < half[None, :], axis=1)
 
+    def unshadowed_many(self, pieces: Sequence[np.ndarray]) -> list[np.ndarray]:
+        """``unshadowed`` for every piece of a scan.
+
+        Most pieces have nothing nearer in their bearing bins; that quick test is made for all
+        of them at once, and only the others pay for the return-by-return one.
+        """
+        if not pieces:
+            return []
+        sizes = np.array([p.shape[0] for p in pieces], dtype=np.int64)
+        starts = np.concatenate(([0], np.cumsum(sizes)[:-1]))
+        cat = np.concatenate(pieces)
+        rel_x, rel_y = cat[:, 0] - self._sensor_xy[0], cat[:, 1] - self._sensor_xy[1]
+        bearing = np.arctan2(rel_y, rel_x)
+        near = np.sqrt(np.minimum.reduceat(rel_x * rel_x + rel_y * rel_y, starts))
+        centre = np.arctan2(np.add.reduceat(rel_y, starts), np.add.reduceat(rel_x, starts))
+        offset = wrap_pi(bearing - np.repeat(centre, sizes))
+        lo = centre + np.minimum.reduceat(offset, starts) - _SHADOW_SLACK_RAD
+        hi = centre + np.maximum.reduceat(offset, starts) + _SHADOW_SLACK_RAD
+        return [np.ones(piece.shape[0], dtype=bool) if self._bins_clear(float(a), float(b), float(r))
+                else self.unshadowed(piece) for piece, a, b, r in zip(pieces, lo, hi, near, strict=True)]
+
     def _bins_clear(self, lo: float, hi: float, near: float) -> bool:
         """Whether no return in the bearing bins over [lo, hi] is nearer than ``near`` by the occluder gap."""
         width = 2.0 * math.pi / _BINS
@@ -228,28 +250,42 @@ class ScanMemory:
 
     def around_many(self, pieces: list[np.ndarray], weights: list[np.ndarray]
                     ) -> list[tuple[np.ndarray, np.ndarray]]:
-        """``around`` for every piece of a scan, with one sorted lookup per remembered scan for all of them."""
+        """``around`` for every piece of a scan: one sorted lookup per remembered scan for all of them.
+
+        Each piece's returns come first, then the remembered ones, oldest scan first.
+        """
         if not self._past or not pieces:
             return list(zip(pieces, weights, strict=True))
-        wants = [np.unique(self._keys(p[:, :2])) if p.shape[0] else np.zeros(0, dtype=np.int64) for p in pieces]
-        owner = np.repeat(np.arange(len(pieces)), [w.shape[0] for w in wants])
-        want = np.concatenate(wants)
-        found_pts: list[list[np.ndarray]] = [[p] for p in pieces]
-        found_w: list[list[np.ndarray]] = [[w] for w in weights]
-        for keys, pts, w in self._past:
-            lo = np.searchsorted(keys, want, "left")
-            n = np.searchsorted(keys, want, "right") - lo
+        sizes = np.array([p.shape[0] for p in pieces], dtype=np.int64)
+        if sizes.sum() == 0:
+            return list(zip(pieces, weights, strict=True))
+        point_owner = np.repeat(np.arange(len(pieces)), sizes)
+        keys = self._keys(np.concatenate(pieces)[:, :2])
+        order = np.lexsort((keys, point_owner))  # by piece, then by cell
+        k_sorted, o_sorted = keys[order], point_owner[order]
+        first = np.ones(k_sorted.shape[0], dtype=bool)
+        first[1:] = (k_sorted[1:] != k_sorted[:-1]) | (o_sorted[1:] != o_sorted[:-1])
+        want, owner = k_sorted[first], o_sorted[first]  # each piece's cells, once
+        found_pts, found_w, found_who = [], [], []
+        for past_keys, past_pts, past_w in self._past:
+            lo = np.searchsorted(past_keys, want, "left")
+            n = np.searchsorted(past_keys, want, "right") - lo
             total = int(n.sum())
             if total == 0:
                 continue
             idx = np.repeat(lo - np.cumsum(n) + n, n) + np.arange(total)
-            who = np.repeat(owner, n)
-            cuts = np.searchsorted(who, np.arange(1, len(pieces)))  # owner is sorted: pieces are runs
-            for k, (part, part_w) in enumerate(zip(np.split(pts[idx], cuts), np.split(w[idx], cuts), strict=True)):
-                if part.shape[0]:
-                    found_pts[k].append(part)
-                    found_w[k].append(part_w)
-        return [(np.concatenate(p), np.concatenate(w)) for p, w in zip(found_pts, found_w, strict=True)]
+            found_pts.append(past_pts[idx])
+            found_w.append(past_w[idx])
+            found_who.append(np.repeat(owner, n))
+        if not found_pts:
+            return list(zip(pieces, weights, strict=True))
+        who = np.concatenate(found_who)
+        by_piece = np.argsort(who, kind="stable")  # stable: the scans stay in order within a piece
+        cuts = np.cumsum(np.bincount(who, minlength=len(pieces)))[:-1]
+        old_pts = np.split(np.concatenate(found_pts)[by_piece], cuts)
+        old_w = np.split(np.concatenate(found_w)[by_piece], cuts)
+        return [(np.concatenate([p, q]), np.concatenate([w, v]))
+                for p, q, w, v in zip(pieces, old_pts, weights, old_w, strict=True)]
 
 
 _KEY_STRIDE = 1 << 32  # cell (i, j) -> i * stride + j: odom cells never reach 2^31 of 0.1 m
