@@ -339,7 +339,7 @@ class ClassicalDetector:
         Both detectors end a scan here.
         """
         kept, owner = self.twins(detections)
-        cells = [self.piece_cells(proposals, i) for i in accepted]
+        cells = self.pieces_cells(proposals, accepted)
         merged = tuple(np.concatenate([c for c, o in zip(cells, owner, strict=True) if o == k] or [np.zeros((0, 2))])
                        for k in range(len(kept)))
         return DetectionResult(detections=tuple(detections[k] for k in kept),
@@ -376,8 +376,8 @@ class ClassicalDetector:
         if proposals._occupied is None or proposals._cells is None or proposals._origin is None:
             return np.zeros((0, 2))
         occupied = proposals._occupied.copy()
-        for i in accepted:
-            person_cells = proposals._cells[proposals.pieces[i]]
+        if len(accepted):
+            person_cells = proposals._cells[np.concatenate([proposals.pieces[i] for i in accepted])]
             occupied[person_cells[:, 0], person_cells[:, 1]] = False
         return (np.argwhere(occupied) + proposals._origin + 0.5) * self.config.cell_m
 
@@ -391,29 +391,39 @@ class ClassicalDetector:
         return tuple(detections[k] for k in kept)
 
     def twins(self, detections: Sequence[Detection]) -> tuple[list[int], list[int]]:
-        """Indices of the detections kept (in input order), and for each detection the kept one it is part of."""
-        min_sep = self.config.person_min_separation_m
+        """Indices of the detections kept (in input order), and for each detection the kept one it is part of.
+
+        The larger detection (more returns) is kept first; ties go to the earlier one.
+        """
+        if not detections:
+            return [], []
+        xy = np.array([[d.x, d.y] for d in detections])
+        dist = np.hypot(xy[:, None, 0] - xy[None, :, 0], xy[:, None, 1] - xy[None, :, 1])
+        apart = (dist >= self.config.person_min_separation_m).tolist()
         keep: list[int] = []
-        for i in sorted(range(len(detections)), key=lambda j: -detections[j].n_points):
-            d = detections[i]
-            if all(math.hypot(d.x - detections[k].x, d.y - detections[k].y) >= min_sep for k in keep):
+        for i in np.argsort([-d.n_points for d in detections], kind="stable").tolist():
+            if all(apart[i][k] for k in keep):
                 keep.append(i)
         keep.sort()
-        owner = []
-        for d in detections:
-            dist = [math.hypot(d.x - detections[k].x, d.y - detections[k].y) for k in keep]
-            owner.append(int(np.argmin(dist)))
+        owner = np.argmin(dist[:, keep], axis=1).tolist()
         return keep, owner
 
-    def piece_cells(self, proposals: Proposals, i: int) -> np.ndarray:
-        """The occupied cells (K, 2 cell centres in odom) of piece ``i``."""
+    def pieces_cells(self, proposals: Proposals, pieces: Sequence[int]) -> list[np.ndarray]:
+        """The occupied cells (K, 2 cell centres in odom, in row-major order) of each of ``pieces``."""
         if proposals._cells is None or proposals._origin is None:
-            return np.zeros((0, 2))
-        ij = proposals._cells[proposals.pieces[i]]
-        span = int(ij[:, 1].max()) + 1 if ij.shape[0] else 1
-        keys = np.unique(ij[:, 0] * span + ij[:, 1])  # 1-D keys: far cheaper than unique(axis=0)
-        cells = np.stack([keys // span, keys % span], axis=1)
-        return (cells + proposals._origin + 0.5) * self.config.cell_m
+            return [np.zeros((0, 2)) for _ in pieces]
+        if not len(pieces):
+            return []
+        idx = [proposals.pieces[i] for i in pieces]
+        ij = proposals._cells[np.concatenate(idx)]
+        owner = np.repeat(np.arange(len(idx)), [p.shape[0] for p in idx])
+        order = np.lexsort((ij[:, 1], ij[:, 0], owner))  # by piece, then row, then column
+        ij, owner = ij[order], owner[order]
+        first = np.ones(ij.shape[0], dtype=bool)
+        first[1:] = (owner[1:] != owner[:-1]) | (ij[1:, 0] != ij[:-1, 0]) | (ij[1:, 1] != ij[:-1, 1])
+        ij, owner = ij[first], owner[first]
+        cells = (ij + proposals._origin + 0.5) * self.config.cell_m
+        return np.split(cells, np.cumsum(np.bincount(owner, minlength=len(idx)))[:-1])
 
     def _candidate_components(self, pts: np.ndarray, bounds: np.ndarray, n_comp: int, sensor_xy: np.ndarray,
                               sensor_z_m: float) -> list[int]:
@@ -501,20 +511,22 @@ class ClassicalDetector:
         long walls out of the (costlier) splitting step.
         """
         cfg = self.config
-        idx = np.floor(pts[:, :2] / cfg.cell_m).astype(np.int64)
-        origin = column_min(idx)
-        idx -= origin
-        shape = (int(idx[:, 0].max()) + 1, int(idx[:, 1].max()) + 1)
+        ci = np.floor(pts[:, 0] / cfg.cell_m).astype(np.int64)  # a column at a time: see arrays.py
+        cj = np.floor(pts[:, 1] / cfg.cell_m).astype(np.int64)
+        origin = np.array([ci.min(), cj.min()])
+        ci -= origin[0]
+        cj -= origin[1]
+        shape = (int(ci.max()) + 1, int(cj.max()) + 1)
         occupied = np.zeros(shape, dtype=bool)
-        occupied[idx[:, 0], idx[:, 1]] = True
+        occupied[ci, cj] = True
         grid = occupied.copy()
         tall_pts = pts[:, 2] > cfg.person_max_top_m
         if tall_pts.any():
             tall = np.zeros(shape, dtype=bool)
-            tall[idx[tall_pts, 0], idx[tall_pts, 1]] = True
+            tall[ci[tall_pts], cj[tall_pts]] = True
             grid &= ~_dilate3(tall)
         lab, n = ndimage.label(grid, structure=np.ones((3, 3), dtype=bool))
-        return lab[idx[:, 0], idx[:, 1]], int(n), idx, occupied, origin
+        return lab[ci, cj], int(n), np.stack([ci, cj], axis=1), occupied, origin
 
     def _pieces_of_component(self, pts: np.ndarray) -> list[np.ndarray]:
         """One component cut into person-sized pieces (indices into ``pts``); walls give none."""

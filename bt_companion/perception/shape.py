@@ -119,7 +119,7 @@ class ShadowTest:
     def __init__(self, points: np.ndarray, sensor_xy: np.ndarray, sensor_z_m: float) -> None:
         rel = points[:, :2] - sensor_xy
         bearing = np.arctan2(rel[:, 1], rel[:, 0])
-        order = np.argsort(bearing, kind="stable")
+        order = np.argsort(bearing)  # any order of equal bearings: every use is a set test
         self._bearing = bearing[order]
         self._range = np.hypot(rel[order, 0], rel[order, 1])
         self._z = points[order, 2]
