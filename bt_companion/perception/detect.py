@@ -26,7 +26,7 @@ Why this design, for a 20k-point scan on two shared CPU cores:
   from a tall wall they stand at. A lower wall, or a stretch of one seen between
   people or far away where the beams are sparse, falls apart into person-sized pieces;
   a flat piece that lies on a straight run of other occupied cells at least
-  ``wall_min_length_m`` long is a wall fragment (``_LineSupport``): a body's visible
+  ``wall_min_length_m`` long is a wall fragment (``line_support.LineSupport``): a body's visible
   arc is curved, and a row of people is deep.
 * **Shape, not size alone, tells a person from clutter.** With bodies from 1.0 m
   (children) to 2.1 m tall, a sign pole, a bin, a bollard, a parking meter or a box
@@ -69,6 +69,7 @@ from scipy.spatial import cKDTree
 
 from bt_companion.arrays import column_min, finite_rows_mask
 from bt_companion.model import Pose2D
+from bt_companion.perception.line_support import LineSupport
 from bt_companion.perception.piece_stats import piece_stats
 from bt_companion.perception.shape import ScanMemory, ShadowTest, head_step_evidence, logistic, top_in_view
 from bt_companion.perception.types import Detection, DetectionResult
@@ -233,57 +234,6 @@ def _major_extent(xy: np.ndarray) -> tuple[float, np.ndarray]:
     return float(along.max() - along.min()), axis
 
 
-class _LineSupport:
-    """The scan's occupancy grid, to recognise the fragments of a wall or a box face.
-
-    A wall seen between people, or far away where the beams are sparse, falls apart into
-    person-sized pieces, as tall as a person and as wide. Such a piece is told apart by
-    lying on the straight run of occupied cells beside it (the rest of the wall); a person
-    standing at a wall stands at least a body's depth in front of that line, and a row
-    of people side by side is not straight: bodies are deep, so their cells form a band.
-    The grid, not the points, is searched: a window of it is a slice, where a k-d tree of
-    every return costs milliseconds to build.
-    """
-
-    def __init__(self, occupied: np.ndarray, origin: np.ndarray, cell_m: float) -> None:
-        self.occupied = occupied
-        self.origin = origin
-        self.cell_m = cell_m
-
-    def continues_line(self, piece_xy: np.ndarray, piece_cells: np.ndarray, sensor_xy: np.ndarray,
-                       min_length_m: float, max_offset_m: float = 0.06, max_residual_m: float = 0.03) -> bool:
-        """Whether the piece (points, and their grid cells) lies on a straight run of other occupied cells."""
-        mean_p, _, minor_p, _ = _pca2(piece_xy)
-        if minor_p > max_residual_m:
-            return False  # the piece itself is curved: a body, not a flat stretch
-        # far away the beams are sparse: look wider for support
-        radius_m = max(0.8, 0.1 * float(np.hypot(*(mean_p - sensor_xy))))
-        c = np.floor(mean_p / self.cell_m).astype(np.int64) - self.origin
-        r = int(math.ceil(radius_m / self.cell_m))
-        i0, j0 = max(int(c[0]) - r, 0), max(int(c[1]) - r, 0)
-        window = self.occupied[i0:int(c[0]) + r + 1, j0:int(c[1]) + r + 1].copy()
-        own = piece_cells - np.array([i0, j0])
-        inside = (own >= 0).all(axis=1) & (own[:, 0] < window.shape[0]) & (own[:, 1] < window.shape[1])
-        window[own[inside, 0], own[inside, 1]] = False
-        ij = np.argwhere(window)
-        if ij.shape[0] < 4:
-            return False
-        local = (ij + np.array([i0, j0]) + self.origin + 0.5) * self.cell_m
-        local = local[np.hypot(*(local - mean_p).T) <= radius_m]
-        if local.shape[0] < 4:
-            return False
-        mean = local.mean(axis=0)
-        evals, evecs = np.linalg.eigh(np.cov((local - mean).T))
-        # cell centres of a straight wall scatter by up to half a cell about its line
-        if math.sqrt(max(float(evals[0]), 0.0)) > 0.03 + 0.3 * self.cell_m:
-            return False  # not a straight stretch (a corner, people, a cluster of poles)
-        normal = evecs[:, 0]
-        if float(np.abs((piece_xy - mean) @ normal).mean()) >= max_offset_m:
-            return False
-        along = np.concatenate([local, piece_xy]) @ evecs[:, 1]
-        return float(along.max() - along.min()) >= min_length_m  # a wall's run, not a neighbour's body
-
-
 class ClassicalDetector:
     """Grid-clustering people detector (see the module docstring for the why)."""
 
@@ -360,14 +310,13 @@ class ClassicalDetector:
         order = np.argsort(labels, kind="stable")
         pts, cells, weights = pts[order], cells[order], weights[order]
         bounds = np.searchsorted(labels[order], np.arange(n_comp + 2))
-        support = _LineSupport(occupied, origin, self.config.cell_m)
-        pieces: list[np.ndarray] = []
+        candidates: list[np.ndarray] = []
         for comp in self._candidate_components(pts, bounds, n_comp, sxy, sensor_z_m):
             start = bounds[comp]
-            for piece in self._pieces_of_component(pts[start:bounds[comp + 1]]):
-                if not support.continues_line(pts[piece + start, :2], cells[piece + start], sxy,
-                                              self.config.wall_min_length_m):
-                    pieces.append(piece + start)
+            candidates.extend(piece + start for piece in self._pieces_of_component(pts[start:bounds[comp + 1]]))
+        wall = LineSupport(occupied, origin, self.config.cell_m).continue_lines(
+            [pts[c, :2] for c in candidates], [cells[c] for c in candidates], sxy, self.config.wall_min_length_m)
+        pieces = [c for c, w in zip(candidates, wall, strict=True) if not w]
         return Proposals(points=pts, pieces=tuple(pieces), sensor_xy=sxy, sensor_z_m=sensor_z_m, weights=weights,
                          _cells=cells, _occupied=occupied, _origin=origin)
 
