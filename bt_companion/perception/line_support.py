@@ -100,8 +100,9 @@ class LineSupport:
         occ[inside] = self.occupied[wi[inside], wj[inside]]
         # the piece's own cells are not support
         stride = shape[0] * shape[1]
-        row = np.repeat(np.arange(flat.size), [pieces_cells[f].shape[0] for f in flat])
-        own_cells = np.concatenate([pieces_cells[f] for f in flat])
+        flat_cells = [pieces_cells[f] for f in flat.tolist()]
+        row = np.repeat(np.arange(flat.size), [c.shape[0] for c in flat_cells])
+        own_cells = np.concatenate(flat_cells)
         own = np.unique(row * stride + own_cells[:, 0] * shape[1] + own_cells[:, 1])
         rows = np.broadcast_to(np.arange(flat.size)[:, None], wi.shape)
         hits = np.flatnonzero(occ.ravel())
