@@ -65,7 +65,7 @@ from typing import Any
 
 import numpy as np
 from scipy import ndimage
-from scipy.spatial import cKDTree
+from scipy.cluster.vq import vq
 
 from bt_companion.arrays import column_min, finite_rows_mask
 from bt_companion.model import Pose2D
@@ -223,15 +223,6 @@ def _pca2(xy: np.ndarray) -> tuple[np.ndarray, float, float, np.ndarray]:
     big, small = half_tr + root, max(half_tr - root, 0.0)
     angle = 0.5 * math.atan2(2.0 * sxy, sxx - syy)
     return mean, math.sqrt(big), math.sqrt(small), np.array([math.cos(angle), math.sin(angle)])
-
-
-def _major_extent(xy: np.ndarray) -> tuple[float, np.ndarray]:
-    """Length of ``xy`` along its principal axis, and that axis (unit vector)."""
-    if xy.shape[0] < 2:
-        return 0.0, np.array([1.0, 0.0])
-    mean, _, _, axis = _pca2(xy)
-    along = (xy - mean) @ axis
-    return float(along.max() - along.min()), axis
 
 
 class ClassicalDetector:
@@ -483,20 +474,16 @@ class ClassicalDetector:
         if pts.shape[0] < cfg.min_points:
             return []
         xy = pts[:, :2]
-        extent, axis = _major_extent(xy)
+        mean, _, minor, axis = _pca2(xy)
+        along = (xy - mean) @ axis
+        extent = float(along.max() - along.min())
         if extent <= cfg.person_split_width_m:
             pieces = [np.arange(pts.shape[0])]
         else:
-            if self._is_wall(xy):
-                return []
+            if extent >= cfg.wall_min_length_m and minor <= cfg.wall_max_residual_m:
+                return []  # long and straight: a wall or a box side, never a row of bodies (which curve)
             pieces = self._split(xy, extent, axis)
         return [piece for piece in pieces if piece.shape[0] >= cfg.min_points]
-
-    def _is_wall(self, xy: np.ndarray) -> bool:
-        """A long, straight component: a wall or a box side, never a row of bodies (which curve)."""
-        cfg = self.config
-        length, _ = _major_extent(xy)
-        return length >= cfg.wall_min_length_m and _pca2(xy)[2] <= cfg.wall_max_residual_m
 
     def _split(self, xy: np.ndarray, extent: float, axis: np.ndarray) -> list[np.ndarray]:
         """Split a too-wide component at the peaks of its smoothed 2D point density.
@@ -508,25 +495,28 @@ class ClassicalDetector:
         cfg = self.config
         fine = 0.05
         lo = xy.min(axis=0)
-        idx = np.floor((xy - lo) / fine).astype(np.int64)
-        shape = tuple(int(v) + 1 for v in idx.max(axis=0))
-        hist = np.bincount(idx[:, 0] * shape[1] + idx[:, 1], minlength=shape[0] * shape[1])
+        fi = np.floor((xy[:, 0] - lo[0]) / fine).astype(np.int64)  # a column at a time: see arrays.py
+        fj = np.floor((xy[:, 1] - lo[1]) / fine).astype(np.int64)
+        shape = (int(fi.max()) + 1, int(fj.max()) + 1)
+        hist = np.bincount(fi * shape[1] + fj, minlength=shape[0] * shape[1])
         smooth = ndimage.gaussian_filter(hist.reshape(shape).astype(np.float64), sigma=cfg.split_smoothing_m / fine,
                                          mode="constant")
         size = 2 * round(cfg.split_separation_m / 2 / fine) + 1
-        peaks_mask = (smooth == ndimage.maximum_filter(smooth, size=size, mode="constant")) & (
-            smooth >= 0.1 * smooth.max()
-        )
-        pidx = np.argwhere(peaks_mask)
-        values = smooth[pidx[:, 0], pidx[:, 1]]
+        flat = smooth.ravel()
+        dense = np.flatnonzero(flat >= 0.1 * flat.max())  # peaks: local maxima among the dense cells
+        peaks = dense[flat[dense] == ndimage.maximum_filter(smooth, size=size, mode="constant").ravel()[dense]]
+        pidx = np.stack([peaks // shape[1], peaks % shape[1]], axis=1)
+        values = flat[peaks]
         cand = lo + (pidx[np.argsort(-values)] + 0.5) * fine
-        keep = np.ones(cand.shape[0], dtype=bool)
         min_sep = 0.75 * cfg.split_separation_m
-        for i in range(cand.shape[0]):  # strongest first; drop plateau twins and near-duplicates
+        near = np.hypot(cand[:, None, 0] - cand[None, :, 0], cand[:, None, 1] - cand[None, :, 1]) < min_sep
+        keep = [True] * cand.shape[0]
+        for i, row in enumerate(near.tolist()):  # strongest first; drop plateau twins and near-duplicates
             if keep[i]:
-                near = np.hypot(*(cand[i + 1:] - cand[i]).T) < min_sep
-                keep[i + 1:] &= ~near
-        centres = cand[keep]
+                for j in range(i + 1, len(row)):
+                    if row[j]:
+                        keep[j] = False
+        centres = cand[np.array(keep, dtype=bool)]
         if centres.shape[0] <= 1:
             if extent > cfg.person_max_width_m * 1.6:
                 return [np.arange(xy.shape[0])]  # far too big for two: leave it to the gates
@@ -536,7 +526,7 @@ class ClassicalDetector:
         k = centres.shape[0]
         assign = np.zeros(xy.shape[0], dtype=np.int64)
         for _ in range(4):  # k-means refinement from the density seeds
-            _, assign = cKDTree(centres).query(xy)
+            assign = vq(xy, centres, check_finite=False)[0]  # nearest centre, by brute force in C
             counts = np.bincount(assign, minlength=k)
             used = counts > 0
             for dim in range(2):
