@@ -14,8 +14,10 @@ from bt_companion.perception.shape import (
     ScanMemory,
     ShadowTest,
     head_step_evidence,
+    head_step_evidence_many,
     logistic,
     top_in_view,
+    tops_in_view,
     wrap_pi,
 )
 
@@ -405,3 +407,31 @@ def test_logistic_is_the_standard_sigmoid_and_safe_at_large_magnitudes():
     assert logistic(0.0) == 0.5
     assert logistic(1000.0) == 1.0
     assert logistic(-1000.0) == 0.0
+
+
+def test_evidence_and_top_in_view_of_many_pieces_are_each_pieces_own():
+    rng = np.random.default_rng(8)
+    pieces, ranges = [], []
+    for k in range(10):
+        range_m = float(rng.uniform(1.5, 9.0))
+        top = float(rng.uniform(1.0, 2.1))
+        ratio = (0.35, 1.0)[k % 2]  # people and uniform clutter
+        z, counts = _profile(range_m, top, ratio, rings=int(rng.integers(20, 300)))
+        keep = counts > 0
+        bearing = float(rng.uniform(-math.pi, math.pi))
+        xy = range_m * np.array([math.cos(bearing), math.sin(bearing)])
+        pts = np.c_[np.tile(xy, (int(keep.sum()), 1)), z[keep]]
+        pieces.append((pts, counts[keep]))
+        ranges.append(range_m)
+    sizes = np.array([p.shape[0] for p, _ in pieces])
+    z = np.concatenate([p[:, 2] for p, _ in pieces])
+    w = np.concatenate([c for _, c in pieces])
+    many = head_step_evidence_many(z, w, sizes, np.array(ranges), SENSOR_Z, RATIO)
+    one = [head_step_evidence(p[:, 2], r, SENSOR_Z, RATIO, weights=c) for (p, c), r in zip(pieces, ranges, strict=True)]
+    assert many == pytest.approx(one, rel=1e-12, abs=1e-12)
+    assert (many[0::2] > 0).all() and (many[1::2] < 0).all()  # people above, clutter below
+    cat = np.concatenate([p for p, _ in pieces])
+    assert tops_in_view(cat, sizes, np.zeros(2), SENSOR_Z, FOV_UP, 0.08).tolist() == [
+        top_in_view(p, np.zeros(2), SENSOR_Z, FOV_UP, 0.08) for p, _ in pieces]
+    with pytest.raises(ValueError, match="no empty piece"):
+        head_step_evidence_many(z, w, np.r_[sizes, 0], np.r_[ranges, 1.0], SENSOR_Z, RATIO)

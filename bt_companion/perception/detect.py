@@ -71,7 +71,7 @@ from bt_companion.arrays import column_min, finite_rows_mask
 from bt_companion.model import Pose2D
 from bt_companion.perception.line_support import LineSupport
 from bt_companion.perception.piece_stats import piece_stats
-from bt_companion.perception.shape import ScanMemory, ShadowTest, head_step_evidence, logistic, top_in_view
+from bt_companion.perception.shape import ScanMemory, ShadowTest, head_step_evidence_many, logistic, tops_in_view
 from bt_companion.perception.types import Detection, DetectionResult
 from bt_companion.settings import check_settings, setting
 
@@ -255,18 +255,25 @@ class ClassicalDetector:
             clear_idx = [props.pieces[i][m] for (i, _), m in zip(gated, clear_masks, strict=True)]
             remembered = self.memory.around_many([props.points[c] for c in clear_idx],
                                                  [weights[c] for c in clear_idx])
-        for (i, det), mask, (clear, clear_w) in zip(gated, clear_masks, remembered, strict=True):
-            llr = 0.0
-            if clear.shape[0] >= cfg.min_points and top_in_view(clear, props.sensor_xy, props.sensor_z_m,
-                                                                 cfg.fov_up_deg, cfg.top_margin_m):
-                rng = math.hypot(det.x - props.sensor_xy[0], det.y - props.sensor_xy[1])
-                llr = head_step_evidence(clear[:, 2], rng, props.sensor_z_m,
-                                         (cfg.head_width_min, cfg.head_width_max), cfg.min_head_returns, clear_w)
-            score = logistic(llr)
-            det = replace(det, score=score, hidden_frac=1.0 - float(mask.mean()))
+        llr = np.zeros(len(gated))
+        sizes = np.array([clear.shape[0] for clear, _ in remembered], dtype=np.int64)
+        judged = np.flatnonzero(sizes >= cfg.min_points)
+        if judged.size:
+            pts = np.concatenate([remembered[j][0] for j in judged])
+            in_view = tops_in_view(pts, sizes[judged], props.sensor_xy, props.sensor_z_m, cfg.fov_up_deg,
+                                   cfg.top_margin_m)
+            judged, keep_pts = judged[in_view], np.repeat(in_view, sizes[judged])
+            if judged.size:
+                ranges = np.array([math.hypot(gated[j][1].x - props.sensor_xy[0], gated[j][1].y - props.sensor_xy[1])
+                                   for j in judged])
+                w = np.concatenate([remembered[j][1] for j in judged])
+                llr[judged] = head_step_evidence_many(pts[keep_pts, 2], w, sizes[judged], ranges, props.sensor_z_m,
+                                                      (cfg.head_width_min, cfg.head_width_max), cfg.min_head_returns)
+        for (i, det), mask, evidence in zip(gated, clear_masks, llr.tolist(), strict=True):
+            score = logistic(evidence)
             if score < cfg.min_person_score:
                 continue  # plainly not shaped like a person: an obstacle
-            detections.append(det)
+            detections.append(replace(det, score=score, hidden_frac=1.0 - float(mask.mean())))
             accepted.append(i)
         self.memory.add(props.points, props.weights)
         return self.result(props, detections, accepted)

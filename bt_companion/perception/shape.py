@@ -48,10 +48,6 @@ def wrap_pi(a: np.ndarray) -> np.ndarray:
     return (a + math.pi) % (2.0 * math.pi) - math.pi
 
 
-def _elevation(z: float, range_m: float, sensor_z_m: float) -> float:
-    return math.atan2(z - sensor_z_m, range_m)
-
-
 def top_in_view(points: np.ndarray, sensor_xy: np.ndarray, sensor_z_m: float, fov_up_deg: float,
                 top_margin_m: float) -> bool:
     """Whether the piece's highest return is its top, not the field of view's upper edge.
@@ -87,26 +83,64 @@ def head_step_evidence(z: np.ndarray, range_m: float, sensor_z_m: float, head_wi
     if z.shape[0] == 0:
         return 0.0
     w = np.ones(z.shape[0]) if weights is None else weights
-    top = float(z.max())
-    h_lo, h_hi = HEAD_BAND[0] * top, top + 1e-9
-    t_lo, t_hi = TORSO_BAND[0] * top, TORSO_BAND[1] * top
-    n_head = float(w[z >= h_lo].sum())
-    n_torso = float(w[(z >= t_lo) & (z < t_hi)].sum())
-    if n_head + n_torso == 0:
-        return 0.0
-    span_head = _elevation(h_hi, range_m, sensor_z_m) - _elevation(h_lo, range_m, sensor_z_m)
-    span_torso = _elevation(t_hi, range_m, sensor_z_m) - _elevation(t_lo, range_m, sensor_z_m)
+    return float(head_step_evidence_many(z, w, np.array([z.shape[0]]), np.array([range_m]), sensor_z_m,
+                                         head_width_ratio, min_head_returns)[0])
+
+
+def head_step_evidence_many(z: np.ndarray, weights: np.ndarray, sizes: np.ndarray, ranges_m: np.ndarray,
+                            sensor_z_m: float, head_width_ratio: tuple[float, float],
+                            min_head_returns: float = 2.0) -> np.ndarray:
+    """``head_step_evidence`` of several pieces whose heights (and weights) lie end to end, ``sizes`` each.
+
+    One pass for a scan's pieces: the band counts are segment sums, the rest is arithmetic
+    on one value a piece. Every piece must be non-empty.
+    """
+    sizes = np.asarray(sizes, dtype=np.int64)
+    k = sizes.shape[0]
+    if k == 0:
+        return np.zeros(0)
+    if sizes.min() == 0:
+        raise ValueError("head_step_evidence_many needs no empty piece")
+    starts = np.concatenate(([0], np.cumsum(sizes)[:-1]))
+    owner = np.repeat(np.arange(k), sizes)
+    top = np.maximum.reduceat(z, starts)
+    top_pt = top[owner]
+    head = z >= HEAD_BAND[0] * top_pt
+    torso = (z >= TORSO_BAND[0] * top_pt) & (z < TORSO_BAND[1] * top_pt)
+    n_head = np.bincount(owner[head], weights=weights[head], minlength=k)
+    n_torso = np.bincount(owner[torso], weights=weights[torso], minlength=k)
+    rng = np.asarray(ranges_m, dtype=np.float64)
+
+    def elevation(height: np.ndarray) -> np.ndarray:
+        return np.arctan2(height - sensor_z_m, rng)
+
+    span_head = elevation(top + 1e-9) - elevation(HEAD_BAND[0] * top)
+    span_torso = elevation(TORSO_BAND[1] * top) - elevation(TORSO_BAND[0] * top)
     lo, hi = head_width_ratio
-    if n_torso * hi * span_head / span_torso < min_head_returns:
-        return 0.0
+    out = np.zeros(k)
+    say = (n_head + n_torso > 0) & (n_torso * hi * span_head / span_torso >= min_head_returns)
+    if not say.any():
+        return out
+    n_h, n_t = n_head[say], n_torso[say]
     # the share of band returns in the head band, p = rho s / (rho s + 1) with s the span ratio;
     # its maximum-likelihood value is n_head / (n_head + n_torso), clipped to the person range
-    s = span_head / span_torso
+    s = span_head[say] / span_torso[say]
     p_clutter = s / (s + 1.0)
-    p_fit = n_head / (n_head + n_torso)
-    p_person = min(max(p_fit, lo * s / (lo * s + 1.0)), hi * s / (hi * s + 1.0))
-    return (n_head * math.log(p_person / p_clutter)
-            + n_torso * math.log((1.0 - p_person) / (1.0 - p_clutter)))
+    p_person = np.minimum(np.maximum(n_h / (n_h + n_t), lo * s / (lo * s + 1.0)), hi * s / (hi * s + 1.0))
+    out[say] = n_h * np.log(p_person / p_clutter) + n_t * np.log((1.0 - p_person) / (1.0 - p_clutter))
+    return out
+
+
+def tops_in_view(points: np.ndarray, sizes: np.ndarray, sensor_xy: np.ndarray, sensor_z_m: float,
+                 fov_up_deg: float, top_margin_m: float) -> np.ndarray:
+    """``top_in_view`` of several non-empty pieces whose points (N, >=3) lie end to end, ``sizes`` each."""
+    sizes = np.asarray(sizes, dtype=np.int64)
+    if sizes.shape[0] == 0:
+        return np.zeros(0, dtype=bool)
+    starts = np.concatenate(([0], np.cumsum(sizes)[:-1]))
+    rng = np.hypot(points[:, 0] - sensor_xy[0], points[:, 1] - sensor_xy[1])
+    under = points[:, 2] < sensor_z_m + rng * math.tan(math.radians(fov_up_deg)) - top_margin_m
+    return np.minimum.reduceat(under.astype(np.int8), starts).astype(bool)
 
 
 class ShadowTest:
@@ -291,5 +325,6 @@ class ScanMemory:
 _KEY_STRIDE = 1 << 32  # cell (i, j) -> i * stride + j: odom cells never reach 2^31 of 0.1 m
 
 
-__all__ = ["HEAD_BAND", "TORSO_BAND", "ScanMemory", "ShadowTest", "head_step_evidence", "logistic", "top_in_view",
+__all__ = ["HEAD_BAND", "TORSO_BAND", "ScanMemory", "ShadowTest", "head_step_evidence", "head_step_evidence_many",
+           "logistic", "top_in_view", "tops_in_view",
            "wrap_pi"]
