@@ -251,9 +251,9 @@ class ClassicalDetector:
         if gated:
             shadows = ShadowTest(props.points, props.sensor_xy, props.sensor_z_m)
             weights = props.weights if props.weights is not None else np.ones(props.points.shape[0])
-            clear_masks = shadows.unshadowed_many([props.points[props.pieces[i]] for i, _ in gated])
+            clear_masks = shadows.unshadowed_many([props.points.take(props.pieces[i], axis=0) for i, _ in gated])
             clear_idx = [props.pieces[i][m] for (i, _), m in zip(gated, clear_masks, strict=True)]
-            remembered = self.memory.around_many([props.points[c] for c in clear_idx],
+            remembered = self.memory.around_many([props.points.take(c, axis=0) for c in clear_idx],
                                                  [weights[c] for c in clear_idx])
         llr = np.zeros(len(gated))
         sizes = np.array([clear.shape[0] for clear, _ in remembered], dtype=np.int64)
@@ -306,14 +306,15 @@ class ClassicalDetector:
             return Proposals(points=pts, pieces=(), sensor_xy=sxy, sensor_z_m=sensor_z_m, weights=weights)
         labels, n_comp, cells, occupied, origin = self._components(pts)
         order = np.argsort(labels, kind="stable")
-        pts, cells, weights = pts[order], cells[order], weights[order]
+        pts, cells, weights = pts.take(order, axis=0), cells.take(order, axis=0), weights[order]
         bounds = np.searchsorted(labels[order], np.arange(n_comp + 2))
         candidates: list[np.ndarray] = []
         for comp in self._candidate_components(pts, bounds, n_comp, sxy, sensor_z_m):
             start = bounds[comp]
             candidates.extend(piece + start for piece in self._pieces_of_component(pts[start:bounds[comp + 1]]))
         wall = LineSupport(occupied, origin, self.config.cell_m).continue_lines(
-            [pts[c, :2] for c in candidates], [cells[c] for c in candidates], sxy, self.config.wall_min_length_m)
+            [pts.take(c, axis=0)[:, :2] for c in candidates], [cells.take(c, axis=0) for c in candidates], sxy,
+            self.config.wall_min_length_m)
         pieces = [c for c, w in zip(candidates, wall, strict=True) if not w]
         return Proposals(points=pts, pieces=tuple(pieces), sensor_xy=sxy, sensor_z_m=sensor_z_m, weights=weights,
                          _cells=cells, _occupied=occupied, _origin=origin)
@@ -324,7 +325,7 @@ class ClassicalDetector:
             return np.zeros((0, 2))
         occupied = proposals._occupied.copy()
         if len(accepted):
-            person_cells = proposals._cells[np.concatenate([proposals.pieces[i] for i in accepted])]
+            person_cells = proposals._cells.take(np.concatenate([proposals.pieces[i] for i in accepted]), axis=0)
             occupied[person_cells[:, 0], person_cells[:, 1]] = False
         return (np.argwhere(occupied) + proposals._origin + 0.5) * self.config.cell_m
 
@@ -362,10 +363,10 @@ class ClassicalDetector:
         if not len(pieces):
             return []
         idx = [proposals.pieces[i] for i in pieces]
-        ij = proposals._cells[np.concatenate(idx)]
+        ij = proposals._cells.take(np.concatenate(idx), axis=0)
         owner = np.repeat(np.arange(len(idx)), [p.shape[0] for p in idx])
         order = np.lexsort((ij[:, 1], ij[:, 0], owner))  # by piece, then row, then column
-        ij, owner = ij[order], owner[order]
+        ij, owner = ij.take(order, axis=0), owner[order]
         first = np.ones(ij.shape[0], dtype=bool)
         first[1:] = (owner[1:] != owner[:-1]) | (ij[1:, 0] != ij[:-1, 0]) | (ij[1:, 1] != ij[:-1, 1])
         ij, owner = ij[first], owner[first]
@@ -430,7 +431,7 @@ class ClassicalDetector:
                 (r2 >= cfg.min_range_m**2) & (r2 <= cfg.max_range_m**2)
                 & (pts[:, 2] > cfg.ground_z_m) & (pts[:, 2] < cfg.max_z_m)
             )
-        pts = pts[keep].astype(np.float64)
+        pts = pts.take(np.flatnonzero(keep), axis=0).astype(np.float64)  # take: 4x a boolean row index
         if cfg.voxel_m > 0 and pts.shape[0]:
             # one column at a time: numpy's strided (N, 3) loops cost several times as much
             cols = [np.floor(pts[:, j] / cfg.voxel_m).astype(np.int64) for j in range(3)]
@@ -442,7 +443,7 @@ class ClassicalDetector:
             first[1:] = ks[1:] != ks[:-1]
             starts = np.flatnonzero(first)
             counts = np.diff(np.append(starts, ks.shape[0])).astype(np.float64)
-            return pts[o[first]], counts
+            return pts.take(o[first], axis=0), counts
         return pts, np.ones(pts.shape[0])
 
     # -- clustering ----------------------------------------------------------------

@@ -50,7 +50,7 @@ def piece_stats(points: np.ndarray, pieces: Sequence[np.ndarray], sensor_xy: np.
         raise ValueError("piece_stats needs at least one piece and no empty piece")
     starts = np.concatenate(([0], np.cumsum(counts)[:-1]))
     owner = np.repeat(np.arange(counts.size), counts)
-    cat = points[np.concatenate(pieces)]
+    cat = points.take(np.concatenate(pieces), axis=0)  # take: several times a fancy row index
     x, y, z = cat[:, 0], cat[:, 1], cat[:, 2]
     top = np.maximum.reduceat(z, starts)
     bottom = np.minimum.reduceat(z, starts)

@@ -276,7 +276,7 @@ class ScanMemory:
         w = np.ones(points.shape[0]) if weights is None else weights
         keys = self._keys(points[:, :2])
         order = np.argsort(keys, kind="stable")
-        self._past.append((keys[order], points[order], w[order]))
+        self._past.append((keys[order], points.take(order, axis=0), w[order]))
 
     def around(self, piece: np.ndarray, weights: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The piece's returns (K, 3) and weights, with the remembered returns in its cells."""
@@ -308,7 +308,7 @@ class ScanMemory:
             if total == 0:
                 continue
             idx = np.repeat(lo - np.cumsum(n) + n, n) + np.arange(total)
-            found_pts.append(past_pts[idx])
+            found_pts.append(past_pts.take(idx, axis=0))
             found_w.append(past_w[idx])
             found_who.append(np.repeat(owner, n))
         if not found_pts:
@@ -316,7 +316,7 @@ class ScanMemory:
         who = np.concatenate(found_who)
         by_piece = np.argsort(who, kind="stable")  # stable: the scans stay in order within a piece
         cuts = np.cumsum(np.bincount(who, minlength=len(pieces)))[:-1]
-        old_pts = np.split(np.concatenate(found_pts)[by_piece], cuts)
+        old_pts = np.split(np.concatenate(found_pts).take(by_piece, axis=0), cuts)
         old_w = np.split(np.concatenate(found_w)[by_piece], cuts)
         return [(np.concatenate([p, q]), np.concatenate([w, v]))
                 for p, q, w, v in zip(pieces, old_pts, weights, old_w, strict=True)]
