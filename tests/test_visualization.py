@@ -25,6 +25,24 @@ from scipy.spatial import ConvexHull
 from bt_companion.model import Cell, Group, Track
 from bt_companion.reasoning import render
 from bt_companion.ros import visualization as viz
+from bt_companion.ros.beliefs import Beliefs, source_kind
+from bt_companion.ros.markers import (
+    BLOCKED,
+    CHOSEN,
+    CIRCLE_SEGMENTS,
+    FREE,
+    NS_CBF,
+    NS_CELL_LABEL,
+    NS_GROUP,
+    NS_PATH,
+    NS_SPACE,
+    NS_TRACK_IDS,
+    NS_TRACKS,
+    OTHER_PERSON,
+    UNSAFE,
+    convex_hull,
+    marker_array,
+)
 from bt_companion.ros.typestore import deserialize, serialize
 from bt_companion.sim.runner import SimTruth
 from bt_companion.sim.scenario import load_scenario
@@ -143,8 +161,8 @@ def test_markers_start_with_deleteall_and_share_frame_and_stamp(moments):
 def test_one_cylinder_and_one_label_per_track_at_the_track(moments):
     now, _ = moments
     tracks = {tr.id: tr for tr in now.values["tracks"]}
-    bodies = _markers(now, viz.NS_TRACKS)
-    labels = _markers(now, viz.NS_TRACK_IDS)
+    bodies = _markers(now, NS_TRACKS)
+    labels = _markers(now, NS_TRACK_IDS)
     assert sorted(m.id for m in bodies) == sorted(tracks) == sorted(m.id for m in labels)
     for m in bodies:
         assert m.type == m.CYLINDER
@@ -153,7 +171,7 @@ def test_one_cylinder_and_one_label_per_track_at_the_track(moments):
         assert m.type == m.TEXT_VIEW_FACING and m.text == str(m.id)
         assert (m.pose.position.x, m.pose.position.y) == pytest.approx((tracks[m.id].x, tracks[m.id].y))
     members = now.values["group"].members
-    grey = {m.id for m in bodies if (m.color.r, m.color.g, m.color.b) == viz.OTHER_PERSON[:3]}
+    grey = {m.id for m in bodies if (m.color.r, m.color.g, m.color.b) == OTHER_PERSON[:3]}
     assert grey == set(tracks) - members  # members in their picture colour, everyone else grey
 
 
@@ -162,18 +180,18 @@ def test_the_group_hull_is_the_members_convex_hull(moments):
     members = [tr for tr in now.values["tracks"] if tr.id in now.values["group"].members]
     xy = np.array([[tr.x, tr.y] for tr in members])
     expected = {tuple(np.round(xy[i], 6)) for i in ConvexHull(xy).vertices}
-    hull = next(m for m in _markers(now, viz.NS_GROUP) if m.type == m.LINE_STRIP)
+    hull = next(m for m in _markers(now, NS_GROUP) if m.type == m.LINE_STRIP)
     pts = [(p.x, p.y) for p in hull.points]
     assert pts[0] == pts[-1]  # closed
     assert {tuple(np.round(p, 6)) for p in pts[:-1]} == expected and len(pts) - 1 == len(expected)
-    label = next(m for m in _markers(now, viz.NS_GROUP) if m.type == m.TEXT_VIEW_FACING)
+    label = next(m for m in _markers(now, NS_GROUP) if m.type == m.TEXT_VIEW_FACING)
     assert label.text == "group " + ", ".join(str(i) for i in sorted(now.values["group"].members))
 
 
 def test_the_grid_has_every_cell_in_place_and_the_chosen_one_highlighted(moments):
     now, _ = moments
     space, cell = now.values["space"], now.values["cell"]
-    (grid,) = _markers(now, viz.NS_SPACE)
+    (grid,) = _markers(now, NS_SPACE)
     assert grid.type == grid.CUBE_LIST
     assert len(grid.points) == len(grid.colors) == space.n_rows * space.n_cols
     yaw = 2 * math.atan2(grid.pose.orientation.z, grid.pose.orientation.w)
@@ -182,21 +200,21 @@ def test_the_grid_has_every_cell_in_place_and_the_chosen_one_highlighted(moments
                      for p in grid.points])
     np.testing.assert_allclose(odom, space.centres.reshape(-1, 2), atol=1e-9)
     colours = np.array([[k.r, k.g, k.b, k.a] for k in grid.colors]).reshape(space.n_rows, space.n_cols, 4)
-    np.testing.assert_allclose(colours[cell.row - 1, cell.col - 1], viz.CHOSEN)
+    np.testing.assert_allclose(colours[cell.row - 1, cell.col - 1], CHOSEN)
     is_colour = lambda rgba: np.all(np.isclose(colours, rgba), axis=-1)  # noqa: E731
-    assert is_colour(viz.CHOSEN).sum() == 1
+    assert is_colour(CHOSEN).sum() == 1
     others = np.ones(space.unsafe.shape, bool)
     others[cell.row - 1, cell.col - 1] = False
-    assert np.array_equal(is_colour(viz.BLOCKED), space.blocked & others)
-    assert np.array_equal(is_colour(viz.UNSAFE), space.unsafe & ~space.blocked & others)
-    assert np.array_equal(is_colour(viz.FREE), ~space.unsafe & others)
-    (label,) = _markers(now, viz.NS_CELL_LABEL)
+    assert np.array_equal(is_colour(BLOCKED), space.blocked & others)
+    assert np.array_equal(is_colour(UNSAFE), space.unsafe & ~space.blocked & others)
+    assert np.array_equal(is_colour(FREE), ~space.unsafe & others)
+    (label,) = _markers(now, NS_CELL_LABEL)
     assert label.text == f"cell ({cell.row}, {cell.col}) geometric"  # the offline reasoner chose it
 
 
 def test_the_mppi_path_is_the_whole_plan(moments):
     now, _ = moments
-    (path,) = _markers(now, viz.NS_PATH)
+    (path,) = _markers(now, NS_PATH)
     assert path.type == path.LINE_STRIP
     assert len(path.points) == now.horizon + 1
     np.testing.assert_allclose([(p.x, p.y) for p in path.points], now.values["path"][:, :2])
@@ -205,12 +223,12 @@ def test_the_mppi_path_is_the_whole_plan(moments):
 def test_a_cbf_circle_at_the_controllers_radius_around_every_person(moments):
     now, _ = moments
     tracks = {tr.id: tr for tr in now.values["tracks"]}
-    circles = _markers(now, viz.NS_CBF)
+    circles = _markers(now, NS_CBF)
     assert sorted(m.id for m in circles) == sorted(tracks)
     assert now.radius == pytest.approx(1.0)
     for m in circles:
         pts = np.array([(p.x, p.y) for p in m.points])
-        assert len(pts) == viz.CIRCLE_SEGMENTS + 1 and np.allclose(pts[0], pts[-1])
+        assert len(pts) == CIRCLE_SEGMENTS + 1 and np.allclose(pts[0], pts[-1])
         np.testing.assert_allclose(np.hypot(*(pts - [tracks[m.id].x, tracks[m.id].y]).T), now.radius)
 
 
@@ -334,23 +352,23 @@ def test_the_vlm_picture_is_published_when_a_reasoner_kept_one(moments):
 
 
 def test_source_kinds():
-    assert viz.source_kind("vlm:openai") == "vlm"
-    assert viz.source_kind("vlm:simulated") == "vlm"
-    assert viz.source_kind("vlm:geometric") == "geometric"
-    assert viz.source_kind("geometric (fallback: answer stale)") == "geometric"
-    assert viz.source_kind("fixed") == "fixed"
-    assert viz.source_kind("held (no reasoner names a group)") == "held"
-    assert viz.source_kind("frozen: group lost") == "frozen"
-    assert viz.source_kind("") == "unknown"
+    assert source_kind("vlm:openai") == "vlm"
+    assert source_kind("vlm:simulated") == "vlm"
+    assert source_kind("vlm:geometric") == "geometric"
+    assert source_kind("geometric (fallback: answer stale)") == "geometric"
+    assert source_kind("fixed") == "fixed"
+    assert source_kind("held (no reasoner names a group)") == "held"
+    assert source_kind("frozen: group lost") == "frozen"
+    assert source_kind("") == "unknown"
 
 
 def test_hull_of_degenerate_groups():
-    np.testing.assert_allclose(viz.convex_hull(np.array([[1.0, 2.0]])), [[1.0, 2.0]])
-    np.testing.assert_allclose(viz.convex_hull(np.array([[0, 0], [1, 1], [2, 2.0]])), [[0, 0], [2, 2]])
+    np.testing.assert_allclose(convex_hull(np.array([[1.0, 2.0]])), [[1.0, 2.0]])
+    np.testing.assert_allclose(convex_hull(np.array([[0, 0], [1, 1], [2, 2.0]])), [[0, 0], [2, 2]])
     square = np.array([[0, 0], [1, 0], [1, 1], [0, 1], [0.5, 0.5]])
-    np.testing.assert_allclose(viz.convex_hull(square), [[0, 0], [1, 0], [1, 1], [0, 1]])
-    one = viz.Beliefs(t=1.0, tracks=(Track(id=7, t=1.0, x=2.0, y=3.0),), group=Group(members=frozenset({7}), t=1.0))
-    ring = next(m for m in viz.marker_array(one).markers if m.ns == viz.NS_GROUP and m.type == m.LINE_STRIP)
+    np.testing.assert_allclose(convex_hull(square), [[0, 0], [1, 0], [1, 1], [0, 1]])
+    one = Beliefs(t=1.0, tracks=(Track(id=7, t=1.0, x=2.0, y=3.0),), group=Group(members=frozenset({7}), t=1.0))
+    ring = next(m for m in marker_array(one).markers if m.ns == NS_GROUP and m.type == m.LINE_STRIP)
     pts = np.array([(p.x, p.y) for p in ring.points])
     np.testing.assert_allclose(np.hypot(pts[:, 0] - 2.0, pts[:, 1] - 3.0), 0.6)  # one member: a ring
 
@@ -384,7 +402,7 @@ def test_attached_to_a_node_markers_reach_a_subscriber_and_the_unwatched_picture
         assert markers and statuses, "no MarkerArray or status reached the subscriber"
         last = markers[-1]
         assert last.markers[0].action == 3  # DELETEALL
-        assert {m.ns for m in last.markers} >= {viz.NS_TRACKS, viz.NS_TRACK_IDS}
+        assert {m.ns for m in last.markers} >= {NS_TRACKS, NS_TRACK_IDS}
         assert json.loads(statuses[-1].data)["tree"] == "Companion"
         assert visuals.built["markers"] >= 1 and visuals.built["tree_status"] >= 1
         assert visuals.built["reasoner_image"] == 0 and visuals.built["group"] == 0  # nobody listens to them

@@ -3,9 +3,11 @@
 Why: on a robot the question is always "why is it doing that?". The answer is on the tree's
 blackboard (the tracks, the group it believes in, the interaction space with its unsafe and
 blocked cells, the chosen cell, MPPI's plan, the CBF's radius) and in the tree's statuses.
-This module turns them into messages that RViz and Foxglove show, built with rosbags' types
-(``ros/typestore.py``) so the same objects go onto the wire (the node publishes their CDR
-bytes) and into a rosbag2 (the simulator's ``--bag``), and are tested without a ROS graph.
+The topics below turn them into messages that RViz and Foxglove show, built with rosbags'
+types (``ros/typestore.py``) so the same objects go onto the wire (the node publishes their
+CDR bytes) and into a rosbag2 (the simulator's ``--bag``), and are tested without a ROS graph.
+This module is the topics' one entry point: which are wanted and due, what the live tree
+holds now, and publishing.
 
 Topics (relative names: the node's namespace applies), all in the ``odom`` frame:
 
@@ -34,17 +36,19 @@ wanted)`` returns ``(topic, ROS type name, message)`` for the wanted topics that
 building nothing for the others. :func:`attach_visualization` wires it to a live rclpy node,
 publishing only topics somebody subscribes to. A bag recorder calls
 ``messages(stamp, wanted=TOPICS)`` after every tick and writes ``serialize(msg, type)``.
+
+Where the parts live, one job each: ``ros/beliefs.py`` (the keys, :class:`Beliefs` and the
+JSON payloads: what the tree believes, with no message in sight), ``ros/markers.py`` (the
+messages built from them: the marker array, the picture, the strings) and this module.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
 import logging
 import math
 from collections import Counter, deque
-from collections.abc import Callable, Collection, Iterable, Mapping
-from dataclasses import dataclass, field
+from collections.abc import Collection, Mapping
 from typing import Any
 
 import cv2
@@ -52,12 +56,26 @@ import numpy as np
 from py_trees.behaviour import Behaviour
 from py_trees.common import Status
 
-from bt_companion.model import Cell, Goal, Group, RobotState, Scene, Track
+from bt_companion.model import Cell, Goal, Group, RobotState, Track
 from bt_companion.reasoning import render
+from bt_companion.ros.beliefs import (
+    Beliefs,
+    Reader,
+    VisualKeys,
+    all_finite,
+    blackboard_get,
+    cell_payload,
+    group_payload,
+    of_type,
+    source_kind,
+    stamp_of,
+    text_of,
+    writers_of,
+)
+from bt_companion.ros.markers import image_message, marker_array, string_message
 from bt_companion.ros.typestore import msg_type, rclpy_class, serialize
 from bt_companion.space import InteractionSpace
 from bt_companion.tree.loader import LoadedTree
-from bt_companion.tree.runtime import Runtime
 from bt_companion.tree.snapshot import FORMAT, runtime_snapshot, summarise, to_json
 
 log = logging.getLogger(__name__)
@@ -75,332 +93,6 @@ TOPICS: tuple[str, ...] = tuple(TOPIC_TYPES)
 #: is ~1.4 MB and the status is read by people: once a second is enough for both.
 DEFAULT_PERIODS: dict[str, float] = {REASONER_IMAGE: 1.0, TREE_STATUS: 1.0}
 FRESH_S = 1.0  # without a tree to ask, a value stamped longer ago than this is not current
-
-# Marker namespaces (fixed, so a display can toggle each) and what they draw.
-NS_TRACKS, NS_TRACK_IDS, NS_GROUP, NS_SPACE, NS_CELL_LABEL, NS_PATH, NS_CBF = (
-    "tracks", "track_ids", "group", "space", "cell_label", "mppi_path", "cbf")
-PERSON_HEIGHT_M = 1.7
-PERSON_DIAMETER_M = 0.45
-CIRCLE_SEGMENTS = 48
-
-RGBA = tuple[float, float, float, float]
-FREE: RGBA = (0.55, 0.85, 0.55, 0.35)
-UNSAFE: RGBA = (1.0, 0.55, 0.1, 0.55)
-BLOCKED: RGBA = (0.55, 0.0, 0.0, 0.75)
-CHOSEN: RGBA = (0.1, 0.35, 1.0, 0.95)
-OTHER_PERSON: RGBA = (0.6, 0.6, 0.6, 0.8)
-GROUP_LINE: RGBA = (0.1, 0.8, 0.2, 1.0)
-PATH: RGBA = (0.85, 0.1, 0.85, 1.0)
-CBF: RGBA = (1.0, 0.2, 0.2, 0.8)
-TEXT: RGBA = (1.0, 1.0, 1.0, 1.0)
-
-Reader = Callable[[str], Any]
-
-
-# -- where the tree keeps what is drawn -------------------------------------------------
-@dataclass(frozen=True)
-class VisualKeys:
-    """The blackboard keys of the drawn values; the defaults are the shipped companion tree's."""
-
-    tracks: str = "/tracks"
-    robot: str = "/robot"
-    obstacles: str = "/obstacles"
-    group: str = "/group"
-    group_source: str = "/group_source"
-    space: str = "/space"
-    cell: str = "/cell"
-    cell_source: str = "/cell_source"
-    goal: str = "/goal"
-    path: str = "/best_trajectory"
-    shield_active: str = "/shield_active"
-
-    @classmethod
-    def of_tree(cls, tree: LoadedTree | None) -> VisualKeys:
-        """The keys a loaded tree's ports are wired to, found by port name and type; defaults where none is."""
-        if tree is None:
-            return cls()
-        found: dict[str, str] = {}
-        by_node: dict[str, dict[str, str]] = {}
-        for link in tree.links:
-            if link.direction != "out" or link.literal:
-                continue
-            by_node.setdefault(link.node_path, {})[link.port] = link.key
-            kind = _kind_of_port(link.port, link.data_type)
-            if kind is not None:
-                found.setdefault(kind, link.key)
-        for ports in by_node.values():  # a node's 'source' says where its group or cell came from
-            if "source" in ports:
-                if "group" in ports and ports["group"] == found.get("group"):
-                    found.setdefault("group_source", ports["source"])
-                if "cell" in ports and ports["cell"] == found.get("cell"):
-                    found.setdefault("cell_source", ports["source"])
-        return cls(**found)
-
-
-def _kind_of_port(port: str, data_type: Any) -> str | None:
-    by_type = {Group: "group", InteractionSpace: "space", Cell: "cell", Goal: "goal", RobotState: "robot"}
-    if isinstance(data_type, type) and data_type in by_type:
-        return by_type[data_type]
-    return {"tracks": "tracks", "obstacles": "obstacles", "best_trajectory": "path",
-            "shield_active": "shield_active"}.get(port)
-
-
-@dataclass
-class Beliefs:
-    """What the tree holds now, each value of its expected type or None."""
-
-    t: float
-    tracks: tuple[Track, ...] = ()
-    robot: RobotState | None = None
-    obstacles: np.ndarray = field(default_factory=lambda: np.zeros((0, 2)))
-    group: Group | None = None
-    group_source: str = ""
-    space: InteractionSpace | None = None
-    cell: Cell | None = None
-    cell_source: str = ""
-    goal: Goal | None = None
-    path: np.ndarray | None = None  # (T+1, >=2) odom x, y(, yaw)
-
-    @property
-    def members(self) -> tuple[Track, ...]:
-        """The tracks of the group's members (live ones only)."""
-        if self.group is None:
-            return ()
-        return tuple(tr for tr in self.tracks if tr.id in self.group.members)
-
-    def scene(self) -> Scene | None:
-        if self.robot is None:
-            return None
-        return Scene(t=self.robot.t, robot=self.robot, tracks=self.tracks, obstacles=self.obstacles)
-
-
-# -- pure builders ----------------------------------------------------------------------
-def stamp_msg(t: float) -> Any:
-    """``builtin_interfaces/Time`` of ``t`` seconds (negative or non-finite: zero)."""
-    t = t if math.isfinite(t) and t > 0 else 0.0
-    sec = int(math.floor(t))
-    nsec = int(round((t - sec) * 1e9))
-    if nsec >= 1_000_000_000:
-        sec, nsec = sec + 1, nsec - 1_000_000_000
-    return msg_type("builtin_interfaces/msg/Time")(sec=sec, nanosec=nsec)
-
-
-def header(t: float, frame_id: str) -> Any:
-    return msg_type("std_msgs/msg/Header")(stamp=stamp_msg(t), frame_id=frame_id)
-
-
-def _duration(seconds: float) -> Any:
-    sec = int(math.floor(seconds))
-    return msg_type("builtin_interfaces/msg/Duration")(sec=sec, nanosec=int(round((seconds - sec) * 1e9)) % 10**9)
-
-
-def _point(x: float, y: float, z: float = 0.0) -> Any:
-    return msg_type("geometry_msgs/msg/Point")(x=float(x), y=float(y), z=float(z))
-
-
-def _colour(c: RGBA) -> Any:
-    return msg_type("std_msgs/msg/ColorRGBA")(r=float(c[0]), g=float(c[1]), b=float(c[2]), a=float(c[3]))
-
-
-def _pose(x: float = 0.0, y: float = 0.0, z: float = 0.0, yaw: float = 0.0) -> Any:
-    q = msg_type("geometry_msgs/msg/Quaternion")(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))
-    return msg_type("geometry_msgs/msg/Pose")(position=_point(x, y, z), orientation=q)
-
-
-def _marker_id(n: int) -> int:
-    return int(n) % 2**31  # Marker.id is int32
-
-
-def new_marker(hdr: Any, ns: str, mid: int, kind: int, *, pose: Any = None, scale: tuple[float, float, float] = (
-        1.0, 1.0, 1.0), colour: RGBA = TEXT, lifetime_s: float = 1.0, points: Iterable[Any] = (),
-               colours: Iterable[Any] = (), text: str = "", action: int = 0) -> Any:
-    """A ``visualization_msgs/Marker`` with every field set (rosbags' types have no defaults)."""
-    empty = np.zeros(0, dtype=np.uint8)
-    return msg_type("visualization_msgs/msg/Marker")(
-        header=hdr, ns=ns, id=_marker_id(mid), type=kind, action=action, pose=pose if pose is not None else _pose(),
-        scale=msg_type("geometry_msgs/msg/Vector3")(x=float(scale[0]), y=float(scale[1]), z=float(scale[2])),
-        color=_colour(colour), lifetime=_duration(lifetime_s), frame_locked=False, points=list(points),
-        colors=list(colours), texture_resource="",
-        texture=msg_type("sensor_msgs/msg/CompressedImage")(header=hdr, format="", data=empty),
-        uv_coordinates=[], text=text, mesh_resource="",
-        mesh_file=msg_type("visualization_msgs/msg/MeshFile")(filename="", data=empty),
-        mesh_use_embedded_materials=False)
-
-
-def convex_hull(points: np.ndarray) -> np.ndarray:
-    """The convex hull of (K, 2) points, counter-clockwise from the lowest-leftmost (Andrew's monotone chain).
-
-    Degenerate inputs give what there is: one point, or the two ends of collinear points.
-    """
-    pts = np.unique(np.asarray(points, dtype=float).reshape(-1, 2), axis=0)  # sorted by x, then y
-    if len(pts) <= 2:
-        return pts
-
-    def cross(o: np.ndarray, a: np.ndarray, b: np.ndarray) -> float:
-        return float((a[0] - o[0]) * (b[1] - o[1]) - (a[1] - o[1]) * (b[0] - o[0]))
-
-    lower: list[np.ndarray] = []
-    for p in pts:
-        while len(lower) >= 2 and cross(lower[-2], lower[-1], p) <= 0:
-            lower.pop()
-        lower.append(p)
-    upper: list[np.ndarray] = []
-    for p in pts[::-1]:
-        while len(upper) >= 2 and cross(upper[-2], upper[-1], p) <= 0:
-            upper.pop()
-        upper.append(p)
-    return np.array(lower[:-1] + upper[:-1])
-
-
-def circle_points(x: float, y: float, r: float, z: float = 0.05, n: int = CIRCLE_SEGMENTS) -> list[Any]:
-    """A closed circle as LINE_STRIP points (n + 1, the first repeated)."""
-    a = np.linspace(0.0, 2 * math.pi, n + 1)
-    a[-1] = 0.0  # close exactly
-    return [_point(x + r * math.cos(t), y + r * math.sin(t), z) for t in a]
-
-
-def _rgba_of(bgr: tuple[int, int, int], alpha: float = 0.9) -> RGBA:
-    return (bgr[2] / 255.0, bgr[1] / 255.0, bgr[0] / 255.0, alpha)
-
-
-def cell_colours(space: InteractionSpace, chosen: Cell | None) -> np.ndarray:
-    """(M, N, 4) RGBA of each cell: chosen > blocked > unsafe > free."""
-    rgba = np.empty((*space.unsafe.shape, 4), dtype=float)
-    rgba[...] = FREE
-    rgba[np.asarray(space.unsafe, dtype=bool)] = UNSAFE
-    rgba[np.asarray(space.blocked, dtype=bool)] = BLOCKED
-    if chosen is not None and space.contains(chosen.row, chosen.col):
-        rgba[chosen.row - 1, chosen.col - 1] = CHOSEN
-    return rgba
-
-
-def marker_array(b: Beliefs, *, frame_id: str = "odom", cbf_radius_m: float | None = None,
-                 lifetime_s: float = 1.0, cell_source: str = "") -> Any:
-    """The MarkerArray of ``b`` (see the module docstring): DELETEALL first, so nothing stale stays."""
-    hdr = header(b.t, frame_id)
-    life = lifetime_s
-    Marker = msg_type("visualization_msgs/msg/Marker")  # noqa: N806 (a class)
-    out = [new_marker(hdr, "", 0, Marker.CUBE, action=Marker.DELETEALL, lifetime_s=0.0)]
-    members = {tr.id for tr in b.members}
-    palette = render.person_colours(tr.id for tr in b.tracks)  # the reasoner picture's colours
-    for tr in b.tracks:
-        colour = _rgba_of(palette[int(tr.id)]) if tr.id in members else OTHER_PERSON
-        out.append(new_marker(hdr, NS_TRACKS, tr.id, Marker.CYLINDER, pose=_pose(tr.x, tr.y, PERSON_HEIGHT_M / 2),
-                              scale=(PERSON_DIAMETER_M, PERSON_DIAMETER_M, PERSON_HEIGHT_M), colour=colour,
-                              lifetime_s=life))
-        out.append(new_marker(hdr, NS_TRACK_IDS, tr.id, Marker.TEXT_VIEW_FACING,
-                              pose=_pose(tr.x, tr.y, PERSON_HEIGHT_M + 0.3), scale=(0.0, 0.0, 0.35), colour=TEXT,
-                              lifetime_s=life, text=str(tr.id)))
-    if b.members:
-        xy = np.array([tr.position for tr in b.members], dtype=float).reshape(-1, 2)
-        hull = convex_hull(xy)
-        if len(hull) == 1:  # one member: a ring around them stands for the group
-            pts = circle_points(float(hull[0, 0]), float(hull[0, 1]), 0.6)
-        else:
-            pts = [_point(px, py, 0.05) for px, py in np.vstack([hull, hull[:1]])]
-        out.append(new_marker(hdr, NS_GROUP, 0, Marker.LINE_STRIP, scale=(0.06, 0.0, 0.0), colour=GROUP_LINE,
-                              lifetime_s=life, points=pts))
-        cx, cy = xy.mean(axis=0)
-        out.append(new_marker(hdr, NS_GROUP, 1, Marker.TEXT_VIEW_FACING,
-                              pose=_pose(cx, cy, PERSON_HEIGHT_M + 0.8), scale=(0.0, 0.0, 0.35), colour=GROUP_LINE,
-                              lifetime_s=life, text="group " + ", ".join(str(i) for i in sorted(members))))
-    if b.space is not None:
-        out.append(space_marker(b.space, b.cell, hdr, life))
-        if b.cell is not None:
-            label = f"cell ({b.cell.row}, {b.cell.col})" + (f" {cell_source}" if cell_source else "")
-            out.append(new_marker(hdr, NS_CELL_LABEL, 0, Marker.TEXT_VIEW_FACING, pose=_pose(b.cell.x, b.cell.y, 0.6),
-                                  scale=(0.0, 0.0, 0.3), colour=(*CHOSEN[:3], 1.0), lifetime_s=life, text=label))
-    if b.path is not None and len(b.path) >= 2:
-        out.append(new_marker(hdr, NS_PATH, 0, Marker.LINE_STRIP, scale=(0.05, 0.0, 0.0), colour=PATH, lifetime_s=life,
-                              points=[_point(px, py, 0.1) for px, py in np.asarray(b.path, dtype=float)[:, :2]]))
-    if cbf_radius_m is not None and cbf_radius_m > 0:
-        for tr in b.tracks:
-            out.append(new_marker(hdr, NS_CBF, tr.id, Marker.LINE_STRIP, scale=(0.03, 0.0, 0.0), colour=CBF,
-                                  lifetime_s=life, points=circle_points(tr.x, tr.y, cbf_radius_m)))
-    return msg_type("visualization_msgs/msg/MarkerArray")(markers=out)
-
-
-def space_marker(space: InteractionSpace, chosen: Cell | None, hdr: Any, lifetime_s: float) -> Any:
-    """The grid as one CUBE_LIST in the grid's own frame (the cubes turn with the group's heading)."""
-    Marker = msg_type("visualization_msgs/msg/Marker")  # noqa: N806
-    local = space.to_local(space.centres).reshape(-1, 2)
-    rgba = cell_colours(space, chosen).reshape(-1, 4)
-    side = 0.9 * space.params.delta_m
-    return new_marker(hdr, NS_SPACE, 0, Marker.CUBE_LIST, pose=_pose(space.origin[0], space.origin[1], 0.0, space.yaw),
-                      scale=(side, side, 0.02), colour=(1.0, 1.0, 1.0, 1.0), lifetime_s=lifetime_s,
-                      points=[_point(px, py, 0.01) for px, py in local], colours=[_colour(tuple(c)) for c in rgba])
-
-
-def image_message(bgr: np.ndarray, t: float, frame_id: str = "odom") -> Any:
-    """A ``sensor_msgs/Image`` (bgr8) of an OpenCV picture."""
-    img = np.ascontiguousarray(bgr, dtype=np.uint8)
-    if img.ndim != 3 or img.shape[2] != 3:
-        raise ValueError(f"expected an (H, W, 3) BGR picture, got shape {img.shape}")
-    h, w = img.shape[:2]
-    return msg_type("sensor_msgs/msg/Image")(header=header(t, frame_id), height=h, width=w, encoding="bgr8",
-                                             is_bigendian=0, step=3 * w, data=img.reshape(-1))
-
-
-def string_message(payload: Mapping[str, Any]) -> Any:
-    return msg_type("std_msgs/msg/String")(data=json.dumps(payload, separators=(",", ":"), allow_nan=False))
-
-
-def source_kind(source: str) -> str:
-    """The kind of answer in force, from a skill's ``source``: vlm, geometric, fixed, held, frozen or unknown.
-
-    Sources are ``profile:backend`` for the profile's own answer (``vlm:geometric`` is the
-    offline reasoner), ``geometric (fallback: ...)``, ``held (...)``, ``frozen`` and ``fixed``.
-    """
-    s = (source or "").strip()
-    for kind in ("fixed", "geometric", "held", "frozen"):
-        if s.startswith(kind):
-            return kind
-    if ":" in s:
-        return "geometric" if s.split(":", 1)[1].strip().startswith("geometric") else "vlm"
-    return "unknown"
-
-
-def _r(x: float | None, nd: int = 3) -> float | None:
-    return round(float(x), nd) if x is not None and math.isfinite(float(x)) else None
-
-
-def group_payload(b: Beliefs) -> dict[str, Any]:
-    """The ``group`` topic's JSON: the IDs in force, where they are, where the answer came from, its age."""
-    members = b.members
-    return {
-        "t": _r(b.t),
-        "in_force": b.group is not None,
-        "ids": sorted(int(i) for i in b.group.members) if b.group is not None else [],
-        "visible": sorted(int(tr.id) for tr in members),
-        "xy": {str(tr.id): [_r(tr.x, 2), _r(tr.y, 2)] for tr in members},
-        "source": source_kind(b.group_source) if b.group is not None else "none",
-        "source_detail": b.group_source,
-        "age_s": _r(b.t - b.group.t) if b.group is not None else None,
-    }
-
-
-def cell_payload(b: Beliefs, since_s: float | None = None) -> dict[str, Any]:
-    """The ``cell`` topic's JSON: the chosen cell (row, col, odom x/y), its source and ages.
-
-    ``age_s``: since the goal was last put on the blackboard; ``held_s``: how long this cell
-    from this kind of source has been in force.
-    """
-    c = b.cell
-    return {
-        "t": _r(b.t),
-        "in_force": c is not None,
-        "row": c.row if c is not None else None,
-        "col": c.col if c is not None else None,
-        "x": _r(c.x) if c is not None else None,
-        "y": _r(c.y) if c is not None else None,
-        "source": source_kind(b.cell_source) if c is not None else "none",
-        "source_detail": b.cell_source,
-        "ids": sorted(int(i) for i in b.group.members) if b.group is not None else [],
-        "grid": [b.space.n_rows, b.space.n_cols] if b.space is not None else None,
-        "safe": bool(b.space.is_safe(c.row, c.col)) if c is not None and b.space is not None else None,
-        "age_s": _r(b.t - b.goal.t) if c is not None and b.goal is not None else None,
-        "held_s": _r(since_s) if c is not None else None,
-    }
 
 
 # -- the entry point ---------------------------------------------------------------------
@@ -425,7 +117,7 @@ class TreeVisuals:
         self.runtime = runtime
         self.root: Behaviour | None = getattr(runtime, "root", None)
         self.tree: LoadedTree | None = getattr(runtime, "tree", None)
-        self.read: Reader = read or _blackboard_get
+        self.read: Reader = read or blackboard_get
         self.keys = keys or VisualKeys.of_tree(self.tree)
         self.frame_id = frame_id
         self._cbf_radius = cbf_radius_m
@@ -440,7 +132,7 @@ class TreeVisuals:
         self.built: Counter[str] = Counter()  # builder calls per topic
         self.errors: Counter[str] = Counter()  # builders that raised, per topic (or 'beliefs')
         self._last: dict[str, float] = {}
-        self._writers = _writers_of(self.root) if self.root is not None else {}
+        self._writers = writers_of(self.root) if self.root is not None else {}
         self._trail: deque[tuple[float, float, float]] = deque(maxlen=64)
         self._held: tuple[Any, float] | None = None  # (cell key, since when)
         self._picture_cache: tuple[Any, np.ndarray] | None = None
@@ -511,9 +203,9 @@ class TreeVisuals:
         """The drawn values, typed and current (see the module docstring); also feeds the robot's trail."""
         k = self.keys
         raw_tracks = self._current(k.tracks, t)
-        tracks = tuple(tr for tr in raw_tracks if isinstance(tr, Track) and _finite(tr.x, tr.y)) \
+        tracks = tuple(tr for tr in raw_tracks if isinstance(tr, Track) and all_finite(tr.x, tr.y)) \
             if isinstance(raw_tracks, tuple | list) else ()  # RViz drops a whole array over one NaN
-        robot = _typed(self._current(k.robot, t), RobotState)
+        robot = of_type(self._current(k.robot, t), RobotState)
         if robot is not None and (not self._trail or robot.t > self._trail[-1][0]):
             self._trail.append((robot.t, robot.x, robot.y))
         obstacles = self.read(k.obstacles)
@@ -527,10 +219,10 @@ class TreeVisuals:
             path = None
         return Beliefs(
             t=float(t), tracks=tracks, robot=robot, obstacles=obs,
-            group=_typed(self._current(k.group, t), Group), group_source=_text(self.read(k.group_source)),
-            space=_typed(self._current(k.space, t), InteractionSpace),
-            cell=_typed(self._current(k.cell, t), Cell), cell_source=_text(self.read(k.cell_source)),
-            goal=_typed(self._current(k.goal, t), Goal), path=path,
+            group=of_type(self._current(k.group, t), Group), group_source=text_of(self.read(k.group_source)),
+            space=of_type(self._current(k.space, t), InteractionSpace),
+            cell=of_type(self._current(k.cell, t), Cell), cell_source=text_of(self.read(k.cell_source)),
+            goal=of_type(self._current(k.goal, t), Goal), path=path,
         )
 
     def _current(self, key: str, t: float) -> Any:
@@ -541,7 +233,7 @@ class TreeVisuals:
         writers = self._writers.get(key)
         if writers:
             return value if any(w.status in (Status.SUCCESS, Status.RUNNING) for w in writers) else None
-        stamp = _stamp_of(value)
+        stamp = stamp_of(value)
         return value if stamp is None or t - stamp <= FRESH_S else None
 
     def cbf_radius_m(self) -> float | None:
@@ -620,40 +312,6 @@ class TreeVisuals:
         return b.t - self._held[1]
 
 
-def _blackboard_get(key: str) -> Any:
-    return Runtime.blackboard_get(key)
-
-
-def _typed(value: Any, cls: type) -> Any:
-    return value if isinstance(value, cls) else None
-
-
-def _finite(*xs: Any) -> bool:
-    return all(isinstance(x, int | float) and math.isfinite(x) for x in xs)
-
-
-def _text(value: Any) -> str:
-    return value if isinstance(value, str) else ""
-
-
-def _stamp_of(value: Any) -> float | None:
-    if isinstance(value, tuple | list):
-        stamps = [s for s in (_stamp_of(v) for v in value[:64]) if s is not None]
-        return max(stamps) if stamps else None
-    t = getattr(value, "t", None)
-    return float(t) if isinstance(t, int | float) and math.isfinite(t) else None
-
-
-def _writers_of(root: Behaviour) -> dict[str, list[Behaviour]]:
-    """Blackboard key -> the nodes that write it (through their ports' blackboard clients)."""
-    out: dict[str, list[Behaviour]] = {}
-    for node in root.iterate():
-        for client in node.blackboards:
-            for key in client.write | client.exclusive:
-                out.setdefault(client.remappings.get(key, key), []).append(node)
-    return out
-
-
 def _reasoner_chain(reasoner: Any, depth: int = 4) -> list[Any]:
     """A reasoner and those it wraps (a fault or replay filter keeps the real one as ``inner``)."""
     chain = []
@@ -714,8 +372,6 @@ def attach_visualization(node: Any, runtime: Any, *, visuals: TreeVisuals | None
 
 
 __all__ = [
-    "CELL", "DEFAULT_PERIODS", "GROUP", "MARKERS", "REASONER_IMAGE", "TOPICS", "TOPIC_TYPES", "TREE_STATUS", "Beliefs",
-    "TreeVisuals", "VisualKeys", "attach_visualization", "cell_colours", "cell_payload", "circle_points",
-    "convex_hull", "group_payload", "image_message", "marker_array", "new_marker", "source_kind", "space_marker",
-    "stamp_msg", "string_message", "warm_up",
+    "CELL", "DEFAULT_PERIODS", "GROUP", "MARKERS", "REASONER_IMAGE", "TOPICS", "TOPIC_TYPES", "TREE_STATUS",
+    "TreeVisuals", "attach_visualization", "warm_up",
 ]
