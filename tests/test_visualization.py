@@ -414,3 +414,13 @@ def test_attached_to_a_node_markers_reach_a_subscriber_and_the_unwatched_picture
         sim.close()
         rclpy.shutdown(context=context)
 
+
+
+def test_stamps_and_lifetimes_carry_rounded_nanoseconds_into_the_seconds():
+    from bt_companion.ros import markers
+
+    for t, want in ((0.9999999999, (1, 0)), (2.5, (2, 500_000_000)), (3.0000000004, (3, 0)), (1e-9, (0, 1))):
+        stamp, life = markers.stamp_msg(t), markers._duration(t)
+        assert (stamp.sec, stamp.nanosec) == want and (life.sec, life.nanosec) == want
+        assert 0 <= stamp.nanosec < 1_000_000_000
+    assert (markers.stamp_msg(-1.0).sec, markers.stamp_msg(float("nan")).nanosec) == (0, 0)

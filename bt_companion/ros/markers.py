@@ -48,13 +48,18 @@ TEXT: RGBA = (1.0, 1.0, 1.0, 1.0)
 
 
 # -- pure builders ----------------------------------------------------------------------
-def stamp_msg(t: float) -> Any:
-    """``builtin_interfaces/Time`` of ``t`` seconds (negative or non-finite: zero)."""
-    t = t if math.isfinite(t) and t > 0 else 0.0
+def _sec_nsec(t: float) -> tuple[int, int]:
+    """Whole seconds and nanoseconds of ``t`` >= 0, the nanoseconds rounded (a carry goes to the seconds)."""
     sec = int(math.floor(t))
     nsec = int(round((t - sec) * 1e9))
     if nsec >= 1_000_000_000:
         sec, nsec = sec + 1, nsec - 1_000_000_000
+    return sec, nsec
+
+
+def stamp_msg(t: float) -> Any:
+    """``builtin_interfaces/Time`` of ``t`` seconds (negative or non-finite: zero)."""
+    sec, nsec = _sec_nsec(t if math.isfinite(t) and t > 0 else 0.0)
     return msg_type("builtin_interfaces/msg/Time")(sec=sec, nanosec=nsec)
 
 
@@ -63,8 +68,8 @@ def header(t: float, frame_id: str) -> Any:
 
 
 def _duration(seconds: float) -> Any:
-    sec = int(math.floor(seconds))
-    return msg_type("builtin_interfaces/msg/Duration")(sec=sec, nanosec=int(round((seconds - sec) * 1e9)) % 10**9)
+    sec, nsec = _sec_nsec(max(seconds, 0.0))
+    return msg_type("builtin_interfaces/msg/Duration")(sec=sec, nanosec=nsec)
 
 
 def _point(x: float, y: float, z: float = 0.0) -> Any:
