@@ -66,7 +66,8 @@ def test_every_statistic_matches_the_one_piece_formula():
         assert st.upper_width[i] == pytest.approx(ref["upper_width"], abs=1e-9)
         assert bool(st.top_in_view[i]) == ref["top_in_view"]
         assert st.half_across[i] == pytest.approx(ref["half_across"], abs=1e-12)
-    assert not st.top_in_view[0] and st.top_in_view[1]  # this seed: piece 0 reaches above the view at its range, piece 1 does not
+    # this seed: piece 0 reaches above the view at its range, piece 1 does not
+    assert not st.top_in_view[0] and st.top_in_view[1]
 
 
 def test_no_piece_or_an_empty_piece_is_refused():
