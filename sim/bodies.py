@@ -124,10 +124,16 @@ class BodyParts:
         """Each body's bounding radius about its vertical axis (P,): the farthest any part reaches out.
 
         Exact for capsules: the farthest point of a capsule from an axis lies on one of its end balls.
+        Computed once per instance (a scan asks twice) and read-only, as the parts are immutable.
         """
-        ra = np.hypot(self.ax, self.ay)
-        rb = np.hypot(self.bx, self.by)
-        return (np.maximum(ra, rb) + self.radius).max(axis=1)
+        cached = self.__dict__.get("_reach")
+        if cached is None:
+            ra = np.hypot(self.ax, self.ay)
+            rb = np.hypot(self.bx, self.by)
+            cached = (np.maximum(ra, rb) + self.radius).max(axis=1)
+            cached.flags.writeable = False
+            object.__setattr__(self, "_reach", cached)
+        return cached
 
     def top(self) -> np.ndarray:
         """Each body's highest point (P,)."""

@@ -81,7 +81,10 @@ _GOLDEN = 0.6180339887498949
 # Widening of each body part for the per-part culling: as the bounding cylinder's 3 cm, far
 # above the distance at which Bullet's convex cast could report a hit off a surface.
 _PART_MARGIN_M = 0.03
-_UID, _FRACTION = itemgetter(0), itemgetter(2)  # fields of one rayTestBatch result
+_UID, _FRACTION = itemgetter(0), itemgetter(2)
+# Slack of the analytic caster's horizontal cut (``_people_entry``): far above the rounding of the
+# distances it compares, far below any part's size, so it only ever keeps a few pairs more.
+_SHADOW_MARGIN_M = 1e-6  # fields of one rayTestBatch result
 
 
 @dataclass(frozen=True)
@@ -182,24 +185,26 @@ class Lidar:
         reach = np.where(hits_ground, ground_h * (1.0 - 1e-5), reach)
 
         slant = np.where(hits_ground, ground_slant, np.inf)
-        body = np.full(n, -1, dtype=int)
         if bodies is None:
             bodies = Bodies.standard(len(people_xy))
         elif len(bodies) != len(people_xy):
             raise ValueError(f"{len(bodies)} bodies for {len(people_xy)} people")
         parts = (bodies if cfg.caster == "analytic" else bodies.at_rest()).parts()
         if cfg.caster == "analytic":
-            _, reach, wall_body, per_body = self._candidates(x, y, z, ca, sa, se / ce, reach, people_xy, off + yaw,
-                                                             parts)
-            on_wall = wall_body >= 0
-            slant[on_wall] = reach[on_wall] / ce[on_wall]
-            body[on_wall] = wall_body[on_wall]
+            tn = se / ce
+            _, reach, wall_body, per_body = self._candidates(x, y, z, ca, sa, tn, reach, people_xy, off + yaw, parts,
+                                                             want_cast=False)
+            # the rays that end on a wall: where= writes only those (the same quotient as an indexed
+            # assignment, without gathering three arrays); every other ray's wall body is -1 already
+            np.divide(reach, ce, out=slant, where=wall_body >= 0)
+            body = wall_body
             if people_yaw is None:
                 people_yaw = np.zeros(len(people_xy))
-            self._first_hits(x, y, z, ca, sa, se / ce, ce, reach, slant, body, per_body, people_xy, people_yaw,
+            self._first_hits(x, y, z, ca, sa, tn, ce, reach, slant, body, per_body, people_xy, people_yaw,
                              people_bodies, parts)
             self.last_cast = 0
         else:
+            body = np.full(n, -1, dtype=int)
             self._cast_bullet(x, y, z, ca, sa, ce, se, reach, slant, body, people_xy, off + yaw, people_yaw, parts)
         ret = np.nonzero(np.isfinite(slant))[0]
         r = slant[ret] + self.rng.normal(0.0, cfg.range_noise_m, size=len(ret))
@@ -275,8 +280,8 @@ class Lidar:
             uid = np.full(len(people), -2) if people_bodies is None else np.asarray(people_bodies, dtype=int)
             best_body[rays[won]] = uid[who[won]]
         hit = best_body != -1
-        slant[hit] = best[hit] / ce[hit]
-        body[hit] = best_body[hit]
+        np.divide(best, ce, out=slant, where=hit)  # the same quotients as slant[hit] = best[hit] / ce[hit]
+        np.copyto(body, best_body, where=hit)
 
     @staticmethod
     def _people_entry(x: float, y: float, z: float, ca: np.ndarray, sa: np.ndarray, tn: np.ndarray,
@@ -311,9 +316,22 @@ class Lidar:
         if not len(pair):
             return h
         flat = who[pair] * k + part
-        hp = ray_primitives.capsule_entry(a_x.ravel()[flat], a_y.ravel()[flat], a_z.ravel()[flat], e_x.ravel()[flat],
-                                          e_y.ravel()[flat], e_z.ravel()[flat], ca[pair], sa[pair], tn[pair],
-                                          parts.radius.ravel()[flat])
+        # the horizontal cut: a ray meets a part only if its line, seen from above, passes within the
+        # part's radius of the part's segment (the capsule's shadow on the ground is that stadium).
+        # The signed distances of the segment's ends from the line are one cross product each; a
+        # pair whose segment lies wholly on one side, farther than the radius (and a margin far
+        # above rounding), cannot hit, and its entry would be inf: leaving it out changes no hit.
+        pa_x, pa_y, pe_x, pe_y = a_x.ravel()[flat], a_y.ravel()[flat], e_x.ravel()[flat], e_y.ravel()[flat]
+        pca, psa, prad = ca[pair], sa[pair], parts.radius.ravel()[flat]
+        d_a = pa_x * psa - pa_y * pca
+        d_b = d_a + (pe_x * psa - pe_y * pca)
+        near = (np.minimum(np.abs(d_a), np.abs(d_b)) <= prad + _SHADOW_MARGIN_M) | ((d_a > 0.0) != (d_b > 0.0))
+        sub = np.flatnonzero(near)
+        if not len(sub):
+            return h
+        pair, flat = pair[sub], flat[sub]
+        hp = ray_primitives.capsule_entry(pa_x[sub], pa_y[sub], a_z.ravel()[flat], pe_x[sub], pe_y[sub],
+                                          e_z.ravel()[flat], pca[sub], psa[sub], tn[pair], prad[sub])
         first = np.flatnonzero(np.concatenate([[True], pair[1:] != pair[:-1]]))
         h[pair[first]] = np.minimum.reduceat(hp, first)
         return h
@@ -353,10 +371,13 @@ class Lidar:
 
     def _candidates(self, x: float, y: float, z: float, ca: np.ndarray, sa: np.ndarray, tan_el: np.ndarray,
                     reach: np.ndarray, people_xy: np.ndarray, az_shift: float, shapes: BodyParts,
-                    people_yaw: np.ndarray | None = None
+                    people_yaw: np.ndarray | None = None, want_cast: bool = True
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[np.ndarray]]:
         """Rays that could hit a body; reach clipped at the walls; the wall body each ray ends on (or -1);
         the rays each body's bounding cylinder selected (obstacles', then people's, in order).
+
+        ``want_cast=False`` (the analytic caster, which reads only the per-body selections) leaves
+        the first array all False and skips the culling that only Bullet's casts need.
 
         The walls are the inner faces of the bounds rectangle, from the ground to ``wall_height_m``:
         where a ray meets them is exact arithmetic, so wall returns are computed, not cast.
@@ -413,9 +434,11 @@ class Lidar:
                     continue
                 sel = np.concatenate(parts) if len(parts) > 1 else parts[0]
             ok = (reach[sel] >= r_min) & (z + r_min * tan_el[sel] <= h)
-            cast[sel[ok]] = True
-            per_body.append(sel[ok])
-        if people_yaw is not None and len(geo.obstacle_boxes) == len(geo.obstacle_circles):
+            sel = sel[ok]
+            if want_cast:
+                cast[sel] = True
+            per_body.append(sel)
+        if want_cast and people_yaw is not None and len(geo.obstacle_boxes) == len(geo.obstacle_circles):
             idx = np.nonzero(cast)[0]
             # a ray that ends within a millimetre of a wall gets Bullet's hit on it (its convex cast
             # stops 1 mm short of a surface), a hair from the computed one: such rays stay cast,
