@@ -307,7 +307,9 @@ def _round(v: float | None, nd: int = 4) -> float | None:
 def inside_group(p: np.ndarray, members: np.ndarray, pair_m: float = INTIMATE_M) -> bool:
     """Whether point p is inside the convex hull of the members (for two, within pair_m of the segment
     strictly between them; for one, never: nearness to a member is a separate rule)."""
-    pts = np.unique(np.asarray(members, dtype=float).reshape(-1, 2), axis=0)
+    # the distinct points in lexicographic order, as ``np.unique(axis=0)`` gives them, at a tenth of
+    # its cost for the dozen points a group has (it runs at every physics step)
+    pts = np.array(sorted(set(map(tuple, np.asarray(members, dtype=float).reshape(-1, 2).tolist())))).reshape(-1, 2)
     p = np.asarray(p, dtype=float)
     if len(pts) == 2:
         a, b = pts

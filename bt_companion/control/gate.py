@@ -327,15 +327,25 @@ class CommandGate:
                 np.vstack([v for _, _, v in recent]))
 
     def _scan_to_odom(self, frame: SensorFrame) -> np.ndarray:
-        pts = np.asarray(frame.points, dtype=float)
+        """The scan's points in the height band, in odom (K, 2), float64.
+
+        The band and the finiteness are judged on the cloud as stored (a float32 value and its
+        float64 conversion are the same number, inf and NaN included), and only the kept rows'
+        x and y are converted: most of a scan is ground, dropped here, and converting all of it
+        cost more than the rest of the gate's work on a scan.
+        """
+        pts = np.asarray(frame.points)
         if pts.ndim != 2 or pts.shape[1] < 3 or not len(pts):
             return np.zeros((0, 2))
-        z = pts[:, 2] + frame.extrinsic.z
+        if pts.dtype.kind != "f":
+            pts = pts.astype(float)
+        z = pts[:, 2].astype(float) + frame.extrinsic.z
         keep = finite_rows_mask(pts, 3) & (z >= self.config.point_min_z_m) & (z <= self.config.point_max_z_m)
-        pts = pts[keep]
+        idx = np.flatnonzero(keep)
+        px, py = pts[idx, 0].astype(float), pts[idx, 1].astype(float)
         sensor = sensor_pose_in_odom(frame.robot, frame.extrinsic)
         c, s = math.cos(sensor.yaw), math.sin(sensor.yaw)
-        return np.column_stack([c * pts[:, 0] - s * pts[:, 1] + sensor.x, s * pts[:, 0] + c * pts[:, 1] + sensor.y])
+        return np.column_stack([c * px - s * py + sensor.x, s * px + c * py + sensor.y])
 
     def frame_age(self, now: float) -> float:
         """Seconds since the gate last got a frame (inf: never)."""

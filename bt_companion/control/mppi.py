@@ -144,6 +144,7 @@ class MPPICBF:
         self._k, self._t = k, t
         col = lambda v: torch.tensor(v, dtype=f32, device=dev).view(3, 1, 1)  # noqa: E731
         self._a_max = col(self.limits.a_max)
+        self._u_lo, self._u_hi = -self._a_max[:, 0], self._a_max[:, 0]  # (3, 1): the nominal's clamp, built once
         self._v_lo_t, self._v_hi_t = col(self.limits.v_min), col(self.limits.v_max)
         self._v_min = tuple(float(v) for v in self.limits.v_min)
         self._v_max = tuple(float(v) for v in self.limits.v_max)
@@ -275,7 +276,7 @@ class MPPICBF:
         beta = float(cost[best])
         torch.mul(cost, -1.0 / cfg.temperature, out=w)
         # U + sum_k w_k (a_k - U) = sum_k w_k a_k, since the weights sum to one
-        self.U.copy_(torch.matmul(torch.softmax(w, dim=0), a)).clamp_(-self._a_max[:, 0], self._a_max[:, 0])
+        self.U.copy_(torch.matmul(torch.softmax(w, dim=0), a)).clamp_(self._u_lo, self._u_hi)
 
         # the weighted average of a left and a right detour can run through the middle:
         # when it scores worse on safety than the best sample, take the best sample instead
@@ -335,8 +336,13 @@ class MPPICBF:
         # shift by whole steps of plan time, so ticks faster than dt still move the plan on
         steps = min(int((robot.t - self._t_plan) / dt + 0.5), self._t)
         if steps > 0:
-            self.U[:, :-steps] = self.U[:, steps:].clone()
-            self.U[:, -steps:] = 0.0
+            if self.U.device.type == "cpu":  # the same copy through numpy's view: a tenth of torch's indexing cost
+                u = self.U.numpy()
+                u[:, :-steps] = u[:, steps:].copy()
+                u[:, -steps:] = 0.0
+            else:
+                self.U[:, :-steps] = self.U[:, steps:].clone()
+                self.U[:, -steps:] = 0.0
             self._t_plan += steps * dt
         return self._v_prev.copy()
 

@@ -21,8 +21,8 @@ from dataclasses import dataclass
 from types import SimpleNamespace
 from typing import Any, ClassVar
 
-import py_trees
 from py_trees.ports import BehaviourWithPorts, PortInformation
+from py_trees.ports_utils import is_instance_of_type
 
 from bt_companion.errors import did_you_mean
 from bt_companion.settings import DeclaredSetting, declared_settings, describe_declaration
@@ -301,15 +301,23 @@ class Skill(BehaviourWithPorts):
         Skills read ports every tick, and "nothing there yet" is an expected state at start
         up, not an error; py_trees' ``get_input`` raises NoDataAvailable for it.
         """
-        if not self.blackboard_client.exists(port):
+        # One blackboard lookup, then get_input's checks on the value read: ``exists`` and
+        # ``get_input`` would look the key up three times (each through the client's access
+        # checks), and skills read ~25 ports a tick.
+        try:
+            value = self.blackboard_client.get(port)  # AttributeError if not registered, as ``exists`` raised
+        except KeyError:
             info = self.input_ports()[port]
             return info.default_value if info.has_default else default
-        try:
-            return self.get_input(port)
-        except py_trees.ports.NoDataAvailable:
+        ports = self.input_ports()
+        if port not in ports:
+            raise KeyError(f"{self.name}: Input port '{port}' not defined.")
+        if value is None:  # py_trees 2.6 refuses a key that holds None: "nothing there" too
             return default
-        except NotImplementedError:  # py_trees 2.6 raises this for a key that holds None: "nothing there" too
-            return default
+        port_type = ports[port].data_type
+        if not is_instance_of_type(value, port_type):
+            raise TypeError(f"{self.name}: Value '{value}' is not of type {port_type}, but {type(value)}")
+        return value
 
 
 __all__ = [
