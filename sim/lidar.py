@@ -81,10 +81,10 @@ _GOLDEN = 0.6180339887498949
 # Widening of each body part for the per-part culling: as the bounding cylinder's 3 cm, far
 # above the distance at which Bullet's convex cast could report a hit off a surface.
 _PART_MARGIN_M = 0.03
-_UID, _FRACTION = itemgetter(0), itemgetter(2)
+_UID, _FRACTION = itemgetter(0), itemgetter(2)  # fields of one rayTestBatch result
 # Slack of the analytic caster's horizontal cut (``_people_entry``): far above the rounding of the
 # distances it compares, far below any part's size, so it only ever keeps a few pairs more.
-_SHADOW_MARGIN_M = 1e-6  # fields of one rayTestBatch result
+_SHADOW_MARGIN_M = 1e-6
 
 
 @dataclass(frozen=True)

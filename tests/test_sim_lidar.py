@@ -238,3 +238,37 @@ def test_sized_bodies_show_their_size_in_both_casters(any_sim):
                     tops[i] = max(tops[i], float(pts[on, 2].max()) + 0.4)
         for i in present:
             assert pp.height_m[i] - 0.12 < tops[i] < pp.height_m[i] + 0.06, (caster, i, tops[i], pp.height_m[i])
+
+
+def test_people_entry_cut_keeps_every_hit_of_testing_every_part():
+    """The analytic caster's height band and horizontal shadow cut only leave out (ray, part) pairs
+    that miss: its entries equal, to the bit, the nearest entry over every part of the person."""
+    from bt_companion.sim import ray_primitives
+    from bt_companion.sim.bodies import Bodies
+
+    rng = np.random.default_rng(7)
+    p = 6
+    bodies = Bodies(rng.uniform(1.0, 2.1, p), rng.uniform(0.15, 0.35, p), rng.uniform(0, 2 * math.pi, p),
+                    rng.uniform(0.0, 0.5, p))
+    parts = bodies.parts()
+    people_xy = rng.uniform(-4.0, 4.0, (p, 2))
+    people_yaw = rng.uniform(-math.pi, math.pi, p)
+    x, y, z = 0.3, -0.2, 0.4
+    who = np.repeat(np.arange(p), 3000)
+    # rays aimed near each person's centre, the azimuth jittered across their width, all elevations
+    d = people_xy[who] - np.array([x, y])
+    az = np.arctan2(d[:, 1], d[:, 0]) + rng.normal(0.0, 0.12, len(who))
+    ca, sa = np.cos(az), np.sin(az)
+    tn = np.tan(rng.uniform(math.radians(-7), math.radians(52), len(who)))
+    h = Lidar._people_entry(x, y, z, ca, sa, tn, people_xy, people_yaw, who, parts)
+
+    c, s = np.cos(people_yaw)[who, None], np.sin(people_yaw)[who, None]
+    ax, ay, bx, by = parts.ax[who], parts.ay[who], parts.bx[who], parts.by[who]
+    a_x = people_xy[who, :1] + c * ax - s * ay - x
+    a_y = people_xy[who, 1:] + s * ax + c * ay - y
+    every = ray_primitives.capsule_entry(a_x, a_y, parts.az[who] - z, c * (bx - ax) - s * (by - ay),
+                                         s * (bx - ax) + c * (by - ay), parts.bz[who] - parts.az[who],
+                                         ca[:, None], sa[:, None], tn[:, None], parts.radius[who])
+    expected = every.min(axis=1)
+    assert np.isfinite(h).sum() > 1000  # the rays do meet people
+    assert np.array_equal(h, expected)
