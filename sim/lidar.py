@@ -140,6 +140,8 @@ class Lidar:
         self._caz, self._saz = np.cos(self._az), np.sin(self._az)
         self._cel, self._sel = np.cos(el[order]), np.sin(el[order])
         self._el_step = (hi - lo) / n
+        self._work = np.empty((11, n))  # scan()'s per-ray buffers, one row each (see there)
+        self._wall_work = np.empty((5, n))  # _candidates()'s
         self.last_bodies = np.zeros(0, dtype=int)  # body hit by each returned point (-1: ground)
         self.last_cast = 0  # rays Bullet cast for the last scan
         self.last_rays = np.zeros(0, dtype=int)  # the ray (index into the pattern) of each returned point
@@ -164,34 +166,43 @@ class Lidar:
         off = (scan_index * (1.0 - _GOLDEN) % 1.0) * 2 * math.pi
         d_el = ((scan_index * 0.7548776662466927) % 1.0 - 0.5) * self._el_step
         # rotate the base pattern by angle addition (a trig call on 20k rays costs ~0.1 ms here)
+        # Every per-ray array of this block is written into the scan's own buffers (``out=``): the
+        # same operations in the same order, so the same numbers, without allocating a dozen
+        # 160 kB temporaries a scan, which the allocator hands back to the system and faults in
+        # again (measured: a three-operand line on 20k rays took ~100 us in an episode, ~15 us
+        # into a buffer).
+        ce, se, ca_s, sa_s, ca, sa, reach, ground_slant, ground_h, slant, tmp = self._work
         cd, sd = math.cos(d_el), math.sin(d_el)
-        ce = self._cel * cd - self._sel * sd
-        se = self._sel * cd + self._cel * sd
+        np.subtract(np.multiply(self._cel, cd, out=ce), np.multiply(self._sel, sd, out=tmp), out=ce)
+        np.add(np.multiply(self._sel, cd, out=se), np.multiply(self._cel, sd, out=tmp), out=se)
         co, so = math.cos(off), math.sin(off)
-        ca_s = self._caz * co - self._saz * so  # sensor-frame azimuth
-        sa_s = self._saz * co + self._caz * so
+        # sensor-frame azimuth
+        np.subtract(np.multiply(self._caz, co, out=ca_s), np.multiply(self._saz, so, out=tmp), out=ca_s)
+        np.add(np.multiply(self._saz, co, out=sa_s), np.multiply(self._caz, so, out=tmp), out=sa_s)
         cy, sy = math.cos(yaw), math.sin(yaw)
-        ca = ca_s * cy - sa_s * sy  # world-frame azimuth
-        sa = sa_s * cy + ca_s * sy
+        # world-frame azimuth
+        np.subtract(np.multiply(ca_s, cy, out=ca), np.multiply(sa_s, sy, out=tmp), out=ca)
+        np.add(np.multiply(sa_s, cy, out=sa), np.multiply(ca_s, sy, out=tmp), out=sa)
 
         # horizontal reach of each ray: full range, or where it meets the ground (a ray that does not
         # point down gets a negative or infinite "ground range", which `down` leaves out)
-        reach = cfg.range_max_m * ce
+        np.multiply(cfg.range_max_m, ce, out=reach)
         down = se < 0
         with np.errstate(divide="ignore"):
-            ground_slant = z / -se
-        ground_h = ground_slant * ce
+            np.divide(z, np.negative(se, out=tmp), out=ground_slant)
+        np.multiply(ground_slant, ce, out=ground_h)
         hits_ground = down & (ground_h <= reach)
-        reach = np.where(hits_ground, ground_h * (1.0 - 1e-5), reach)
+        np.copyto(reach, np.multiply(ground_h, 1.0 - 1e-5, out=tmp), where=hits_ground)
 
-        slant = np.where(hits_ground, ground_slant, np.inf)
+        slant.fill(np.inf)
+        np.copyto(slant, ground_slant, where=hits_ground)
         if bodies is None:
             bodies = Bodies.standard(len(people_xy))
         elif len(bodies) != len(people_xy):
             raise ValueError(f"{len(bodies)} bodies for {len(people_xy)} people")
         parts = (bodies if cfg.caster == "analytic" else bodies.at_rest()).parts()
         if cfg.caster == "analytic":
-            tn = se / ce
+            tn = np.divide(se, ce, out=tmp)  # tmp's last use above is done
             _, reach, wall_body, per_body = self._candidates(x, y, z, ca, sa, tn, reach, people_xy, off + yaw, parts,
                                                              want_cast=False)
             # the rays that end on a wall: where= writes only those (the same quotient as an indexed
@@ -385,14 +396,19 @@ class Lidar:
         geo = self.world.geometry
         x0, x1, y0, y1 = geo.bounds
         east, north = ca > 0, sa > 0
+        tx, ty, t_wall, z_wall, tmp = self._wall_work  # buffers, as in scan(): the same numbers, no temporaries
         # the distance to the wall ahead on each axis: |the gap| / |the direction|, +inf along a wall
         # (a positive gap over +0); the same values as (x1 - x) / ca and (x0 - x) / ca, negation being exact
+        tx.fill(x - x0)
+        np.copyto(tx, x1 - x, where=east)
+        ty.fill(y - y0)
+        np.copyto(ty, y1 - y, where=north)
         with np.errstate(divide="ignore", invalid="ignore"):
-            tx = np.where(east, x1 - x, x - x0) / np.abs(ca)
-            ty = np.where(north, y1 - y, y - y0) / np.abs(sa)
-        t_wall = np.maximum(np.minimum(tx, ty), 0.0)
+            np.divide(tx, np.abs(ca, out=tmp), out=tx)
+            np.divide(ty, np.abs(sa, out=tmp), out=ty)
+        np.maximum(np.minimum(tx, ty, out=t_wall), 0.0, out=t_wall)
         at_wall = t_wall < reach
-        z_wall = z + t_wall * tan_el
+        np.add(z, np.multiply(t_wall, tan_el, out=z_wall), out=z_wall)
         hits_wall = at_wall & (z_wall <= geo.wall_height_m) & (z_wall >= 0.0)
         walls = self.world.static_bodies[:4]  # World's order: y0, y1, x0, x1 sides
         side = np.where(tx < ty, np.where(east, walls[3], walls[2]), np.where(north, walls[1], walls[0]))
