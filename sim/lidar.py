@@ -82,6 +82,9 @@ _GOLDEN = 0.6180339887498949
 # above the distance at which Bullet's convex cast could report a hit off a surface.
 _PART_MARGIN_M = 0.03
 _UID, _FRACTION = itemgetter(0), itemgetter(2)  # fields of one rayTestBatch result
+# Slack of the analytic caster's horizontal cut (``_people_entry``): far above the rounding of the
+# distances it compares, far below any part's size, so it only ever keeps a few pairs more.
+_SHADOW_MARGIN_M = 1e-6
 
 
 @dataclass(frozen=True)
@@ -137,6 +140,8 @@ class Lidar:
         self._caz, self._saz = np.cos(self._az), np.sin(self._az)
         self._cel, self._sel = np.cos(el[order]), np.sin(el[order])
         self._el_step = (hi - lo) / n
+        self._work = np.empty((11, n))  # scan()'s per-ray buffers, one row each (see there)
+        self._wall_work = np.empty((5, n))  # _candidates()'s
         self.last_bodies = np.zeros(0, dtype=int)  # body hit by each returned point (-1: ground)
         self.last_cast = 0  # rays Bullet cast for the last scan
         self.last_rays = np.zeros(0, dtype=int)  # the ray (index into the pattern) of each returned point
@@ -161,45 +166,56 @@ class Lidar:
         off = (scan_index * (1.0 - _GOLDEN) % 1.0) * 2 * math.pi
         d_el = ((scan_index * 0.7548776662466927) % 1.0 - 0.5) * self._el_step
         # rotate the base pattern by angle addition (a trig call on 20k rays costs ~0.1 ms here)
+        # Every per-ray array of this block is written into the scan's own buffers (``out=``): the
+        # same operations in the same order, so the same numbers, without allocating a dozen
+        # 160 kB temporaries a scan, which the allocator hands back to the system and faults in
+        # again (measured: a three-operand line on 20k rays took ~100 us in an episode, ~15 us
+        # into a buffer).
+        ce, se, ca_s, sa_s, ca, sa, reach, ground_slant, ground_h, slant, tmp = self._work
         cd, sd = math.cos(d_el), math.sin(d_el)
-        ce = self._cel * cd - self._sel * sd
-        se = self._sel * cd + self._cel * sd
+        np.subtract(np.multiply(self._cel, cd, out=ce), np.multiply(self._sel, sd, out=tmp), out=ce)
+        np.add(np.multiply(self._sel, cd, out=se), np.multiply(self._cel, sd, out=tmp), out=se)
         co, so = math.cos(off), math.sin(off)
-        ca_s = self._caz * co - self._saz * so  # sensor-frame azimuth
-        sa_s = self._saz * co + self._caz * so
+        # sensor-frame azimuth
+        np.subtract(np.multiply(self._caz, co, out=ca_s), np.multiply(self._saz, so, out=tmp), out=ca_s)
+        np.add(np.multiply(self._saz, co, out=sa_s), np.multiply(self._caz, so, out=tmp), out=sa_s)
         cy, sy = math.cos(yaw), math.sin(yaw)
-        ca = ca_s * cy - sa_s * sy  # world-frame azimuth
-        sa = sa_s * cy + ca_s * sy
+        # world-frame azimuth
+        np.subtract(np.multiply(ca_s, cy, out=ca), np.multiply(sa_s, sy, out=tmp), out=ca)
+        np.add(np.multiply(sa_s, cy, out=sa), np.multiply(ca_s, sy, out=tmp), out=sa)
 
         # horizontal reach of each ray: full range, or where it meets the ground (a ray that does not
         # point down gets a negative or infinite "ground range", which `down` leaves out)
-        reach = cfg.range_max_m * ce
+        np.multiply(cfg.range_max_m, ce, out=reach)
         down = se < 0
         with np.errstate(divide="ignore"):
-            ground_slant = z / -se
-        ground_h = ground_slant * ce
+            np.divide(z, np.negative(se, out=tmp), out=ground_slant)
+        np.multiply(ground_slant, ce, out=ground_h)
         hits_ground = down & (ground_h <= reach)
-        reach = np.where(hits_ground, ground_h * (1.0 - 1e-5), reach)
+        np.copyto(reach, np.multiply(ground_h, 1.0 - 1e-5, out=tmp), where=hits_ground)
 
-        slant = np.where(hits_ground, ground_slant, np.inf)
-        body = np.full(n, -1, dtype=int)
+        slant.fill(np.inf)
+        np.copyto(slant, ground_slant, where=hits_ground)
         if bodies is None:
             bodies = Bodies.standard(len(people_xy))
         elif len(bodies) != len(people_xy):
             raise ValueError(f"{len(bodies)} bodies for {len(people_xy)} people")
         parts = (bodies if cfg.caster == "analytic" else bodies.at_rest()).parts()
         if cfg.caster == "analytic":
-            _, reach, wall_body, per_body = self._candidates(x, y, z, ca, sa, se / ce, reach, people_xy, off + yaw,
-                                                             parts)
-            on_wall = wall_body >= 0
-            slant[on_wall] = reach[on_wall] / ce[on_wall]
-            body[on_wall] = wall_body[on_wall]
+            tn = np.divide(se, ce, out=tmp)  # tmp's last use above is done
+            _, reach, wall_body, per_body = self._candidates(x, y, z, ca, sa, tn, reach, people_xy, off + yaw, parts,
+                                                             want_cast=False)
+            # the rays that end on a wall: where= writes only those (the same quotient as an indexed
+            # assignment, without gathering three arrays); every other ray's wall body is -1 already
+            np.divide(reach, ce, out=slant, where=wall_body >= 0)
+            body = wall_body
             if people_yaw is None:
                 people_yaw = np.zeros(len(people_xy))
-            self._first_hits(x, y, z, ca, sa, se / ce, ce, reach, slant, body, per_body, people_xy, people_yaw,
+            self._first_hits(x, y, z, ca, sa, tn, ce, reach, slant, body, per_body, people_xy, people_yaw,
                              people_bodies, parts)
             self.last_cast = 0
         else:
+            body = np.full(n, -1, dtype=int)
             self._cast_bullet(x, y, z, ca, sa, ce, se, reach, slant, body, people_xy, off + yaw, people_yaw, parts)
         ret = np.nonzero(np.isfinite(slant))[0]
         r = slant[ret] + self.rng.normal(0.0, cfg.range_noise_m, size=len(ret))
@@ -275,8 +291,8 @@ class Lidar:
             uid = np.full(len(people), -2) if people_bodies is None else np.asarray(people_bodies, dtype=int)
             best_body[rays[won]] = uid[who[won]]
         hit = best_body != -1
-        slant[hit] = best[hit] / ce[hit]
-        body[hit] = best_body[hit]
+        np.divide(best, ce, out=slant, where=hit)  # the same quotients as slant[hit] = best[hit] / ce[hit]
+        np.copyto(body, best_body, where=hit)
 
     @staticmethod
     def _people_entry(x: float, y: float, z: float, ca: np.ndarray, sa: np.ndarray, tn: np.ndarray,
@@ -311,9 +327,22 @@ class Lidar:
         if not len(pair):
             return h
         flat = who[pair] * k + part
-        hp = ray_primitives.capsule_entry(a_x.ravel()[flat], a_y.ravel()[flat], a_z.ravel()[flat], e_x.ravel()[flat],
-                                          e_y.ravel()[flat], e_z.ravel()[flat], ca[pair], sa[pair], tn[pair],
-                                          parts.radius.ravel()[flat])
+        # the horizontal cut: a ray meets a part only if its line, seen from above, passes within the
+        # part's radius of the part's segment (the capsule's shadow on the ground is that stadium).
+        # The signed distances of the segment's ends from the line are one cross product each; a
+        # pair whose segment lies wholly on one side, farther than the radius (and a margin far
+        # above rounding), cannot hit, and its entry would be inf: leaving it out changes no hit.
+        pa_x, pa_y, pe_x, pe_y = a_x.ravel()[flat], a_y.ravel()[flat], e_x.ravel()[flat], e_y.ravel()[flat]
+        pca, psa, prad = ca[pair], sa[pair], parts.radius.ravel()[flat]
+        d_a = pa_x * psa - pa_y * pca
+        d_b = d_a + (pe_x * psa - pe_y * pca)
+        near = (np.minimum(np.abs(d_a), np.abs(d_b)) <= prad + _SHADOW_MARGIN_M) | ((d_a > 0.0) != (d_b > 0.0))
+        sub = np.flatnonzero(near)
+        if not len(sub):
+            return h
+        pair, flat = pair[sub], flat[sub]
+        hp = ray_primitives.capsule_entry(pa_x[sub], pa_y[sub], a_z.ravel()[flat], pe_x[sub], pe_y[sub],
+                                          e_z.ravel()[flat], pca[sub], psa[sub], tn[pair], prad[sub])
         first = np.flatnonzero(np.concatenate([[True], pair[1:] != pair[:-1]]))
         h[pair[first]] = np.minimum.reduceat(hp, first)
         return h
@@ -353,10 +382,13 @@ class Lidar:
 
     def _candidates(self, x: float, y: float, z: float, ca: np.ndarray, sa: np.ndarray, tan_el: np.ndarray,
                     reach: np.ndarray, people_xy: np.ndarray, az_shift: float, shapes: BodyParts,
-                    people_yaw: np.ndarray | None = None
+                    people_yaw: np.ndarray | None = None, want_cast: bool = True
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, list[np.ndarray]]:
         """Rays that could hit a body; reach clipped at the walls; the wall body each ray ends on (or -1);
         the rays each body's bounding cylinder selected (obstacles', then people's, in order).
+
+        ``want_cast=False`` (the analytic caster, which reads only the per-body selections) leaves
+        the first array all False and skips the culling that only Bullet's casts need.
 
         The walls are the inner faces of the bounds rectangle, from the ground to ``wall_height_m``:
         where a ray meets them is exact arithmetic, so wall returns are computed, not cast.
@@ -364,14 +396,19 @@ class Lidar:
         geo = self.world.geometry
         x0, x1, y0, y1 = geo.bounds
         east, north = ca > 0, sa > 0
+        tx, ty, t_wall, z_wall, tmp = self._wall_work  # buffers, as in scan(): the same numbers, no temporaries
         # the distance to the wall ahead on each axis: |the gap| / |the direction|, +inf along a wall
         # (a positive gap over +0); the same values as (x1 - x) / ca and (x0 - x) / ca, negation being exact
+        tx.fill(x - x0)
+        np.copyto(tx, x1 - x, where=east)
+        ty.fill(y - y0)
+        np.copyto(ty, y1 - y, where=north)
         with np.errstate(divide="ignore", invalid="ignore"):
-            tx = np.where(east, x1 - x, x - x0) / np.abs(ca)
-            ty = np.where(north, y1 - y, y - y0) / np.abs(sa)
-        t_wall = np.maximum(np.minimum(tx, ty), 0.0)
+            np.divide(tx, np.abs(ca, out=tmp), out=tx)
+            np.divide(ty, np.abs(sa, out=tmp), out=ty)
+        np.maximum(np.minimum(tx, ty, out=t_wall), 0.0, out=t_wall)
         at_wall = t_wall < reach
-        z_wall = z + t_wall * tan_el
+        np.add(z, np.multiply(t_wall, tan_el, out=z_wall), out=z_wall)
         hits_wall = at_wall & (z_wall <= geo.wall_height_m) & (z_wall >= 0.0)
         walls = self.world.static_bodies[:4]  # World's order: y0, y1, x0, x1 sides
         side = np.where(tx < ty, np.where(east, walls[3], walls[2]), np.where(north, walls[1], walls[0]))
@@ -413,9 +450,11 @@ class Lidar:
                     continue
                 sel = np.concatenate(parts) if len(parts) > 1 else parts[0]
             ok = (reach[sel] >= r_min) & (z + r_min * tan_el[sel] <= h)
-            cast[sel[ok]] = True
-            per_body.append(sel[ok])
-        if people_yaw is not None and len(geo.obstacle_boxes) == len(geo.obstacle_circles):
+            sel = sel[ok]
+            if want_cast:
+                cast[sel] = True
+            per_body.append(sel)
+        if want_cast and people_yaw is not None and len(geo.obstacle_boxes) == len(geo.obstacle_circles):
             idx = np.nonzero(cast)[0]
             # a ray that ends within a millimetre of a wall gets Bullet's hit on it (its convex cast
             # stops 1 mm short of a surface), a hair from the computed one: such rays stay cast,
