@@ -78,6 +78,8 @@ class TrackerConfig:
     evidence_motion_step: float = setting(0.5, "what walking says a scan (clutter never walks), up to "
                                           "report_evidence + 0.5", minimum=0.0)
     walking_speed_mps: float = setting(0.35, "a track this fast is walking", above=0.0)
+    walk_window_s: float = setting(1.0, "... and a hidden track walks on with its group if it covered walking "
+                                   "distance over this much of its last hits", above=0.0)
     twin_radius_m: float = setting(0.4, "an unseen track this close to one seen now is the same person: merged",
                                    minimum=0.0)
 
@@ -131,6 +133,21 @@ class _KalmanTrack:
         self.confirmed = cfg.birth_hits <= 1
         self.history: deque[tuple[float, float, float]] = deque()
         self.history.append((t, float(xy[0]), float(xy[1])))
+        # filtered positions at the last hits, for whether it was walking when last seen
+        self.hit_history: deque[tuple[float, float, float]] = deque([(t, float(xy[0]), float(xy[1]))])
+
+    def was_walking(self, cfg: TrackerConfig) -> bool:
+        """Whether it moved at walking speed over (about) the last ``walk_window_s`` of its hits.
+
+        Judged from where it was seen, not from the velocity estimate: one jumpy
+        detection of a box face swings the velocity past walking speed for a scan, but
+        does not carry the box a walking distance over a second.
+        """
+        t0, x0, y0 = self.hit_history[0]
+        t1, x1, y1 = self.hit_history[-1]
+        if t1 - t0 < 0.5 * cfg.walk_window_s:
+            return False
+        return math.hypot(x1 - x0, y1 - y0) >= cfg.walking_speed_mps * (t1 - t0)
 
     def add_evidence(self, llr: float, cfg: TrackerConfig, seen_clearly: bool = True) -> None:
         """Fold one scan's log-odds in (naive Bayes over scans, saturating) and update ``person``.
@@ -202,6 +219,11 @@ class _KalmanTrack:
         self.occluded = False
         if self.hits >= cfg.birth_hits:
             self.confirmed = True
+        self.hit_history.append((self.t, float(self.x[0]), float(self.x[1])))
+        # keep just enough hits to span the window: a track seen now and then is judged on
+        # where it was seen over the last second or more, not on the last two scans
+        while len(self.hit_history) > 2 and self.hit_history[1][0] <= self.t - cfg.walk_window_s:
+            self.hit_history.popleft()
 
     def _joseph(self, k: np.ndarray, r: float) -> np.ndarray:
         """Joseph-form covariance update: stays symmetric positive definite over long runs."""
@@ -270,8 +292,8 @@ class PeopleTracker:
             free = np.flatnonzero(unmatched)
             if stage == "confirmed":
                 group = confirmed
-            elif stage == "reacquire":  # unseen tracks get a wider gate for what nobody else took
-                group = [tr for tr in confirmed if tr.id not in hit]
+            elif stage == "reacquire":  # unseen people get a wider gate for what nobody else took
+                group = [tr for tr in confirmed if tr.id not in hit and tr.person]
             else:
                 group = tentative
             if not group or free.size == 0:
@@ -383,6 +405,12 @@ class PeopleTracker:
                 continue
             tr.occluded = True
             tr.last_seen_t = t
+            if not (tr.person and tr.was_walking(cfg)):
+                # a standing person, or a thing the evidence does not call a person (a bin, a box
+                # face), stays where it was last seen: walking it with the passing group would
+                # carry a ghost along beside them, and let it steal a member's detection later
+                tr.x[2:] = 0.0
+                continue
             if seen_xy.shape[0]:
                 close = np.hypot(*(seen_xy - tr.x[:2]).T) < cfg.neighbour_radius_m
                 if close.any():  # people walk with their group: borrow its velocity
