@@ -29,7 +29,9 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import os
 import pickle
+import sys
 from collections import Counter, defaultdict
 from pathlib import Path
 from typing import Any
@@ -37,8 +39,21 @@ from typing import Any
 import numpy as np
 
 from bt_companion.perception.metrics import TrackingScore, combine, gated_assignment
-from bt_companion.perception.pipeline import HIDDEN_FRAC
+from bt_companion.perception.pipeline import HIDDEN_FRAC as _HF
 from bt_companion.perception.track import PeopleTracker, TrackerConfig
+
+# what-ifs: HIDDEN_FRAC=1.1 gives every detection walking credit, seen through gaps or not
+HIDDEN_FRAC = float(os.environ.get("HIDDEN_FRAC", _HF))
+
+if os.environ.get("TRACK_MODULE"):  # compare against another version of the tracker (a file path)
+    import importlib.util
+
+    _spec = importlib.util.spec_from_file_location("_other_track", os.environ["TRACK_MODULE"])
+    assert _spec is not None and _spec.loader is not None
+    _mod = importlib.util.module_from_spec(_spec)
+    sys.modules["_other_track"] = _mod
+    _spec.loader.exec_module(_mod)
+    PeopleTracker, TrackerConfig = _mod.PeopleTracker, _mod.TrackerConfig  # type: ignore[misc]
 
 WARMUP_S = 0.5
 

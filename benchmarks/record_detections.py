@@ -22,8 +22,8 @@ from __future__ import annotations
 import argparse
 import pickle
 import time
+from argparse import Namespace
 from pathlib import Path
-from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -43,7 +43,7 @@ def record(scenario_name: str, seed: int, detectors: list[str], weights: str | N
     from bt_companion.sim.simulation import SimConfig, Simulation
 
     scenario = load_scenario(scenario_name)
-    dets = build_detectors(SimpleNamespace(detector=detectors, weights=weights))
+    dets = build_detectors(Namespace(detector=detectors, weights=weights))
     for name, over in (variants or {}).items():
         dets[name] = ClassicalDetector(DetectorConfig.from_dict(over))
     scans: list[dict] = []
@@ -59,10 +59,13 @@ def record(scenario_name: str, seed: int, detectors: list[str], weights: str | N
                 continue
             odom, sensor = sensor_to_odom(frame.points, frame.robot, frame.extrinsic)
             per_det = {}
+            per_cells = {}
             for name, det in dets.items():
                 res = det.detect(odom, sensor, sensor_z_m=frame.extrinsic.z)
                 per_det[name] = np.array([[d.x, d.y, d.score, d.hidden_frac, d.n_points, d.height_m, d.width_m]
                                           for d in res.detections], dtype=float).reshape(-1, 7)
+                per_cells[name] = (res.obstacles.astype(np.float32),
+                                   tuple(c.astype(np.float32) for c in res.detection_cells))
             sim.robot.command(driver.command(), sim.t)
             rot, trans = sim.robot.world_to_odom()
             pp = sim.people
@@ -74,7 +77,7 @@ def record(scenario_name: str, seed: int, detectors: list[str], weights: str | N
             near = [int((np.hypot(*(xy - p).T) < 0.35).sum()) for p in truth_xy]
             scans.append({
                 "t": float(frame.points_t), "sensor": np.array([sensor.x, sensor.y, sensor.yaw]),
-                "dets": per_det, "truth_ids": np.array(sim.ids)[present], "truth_xy": truth_xy,
+                "dets": per_det, "cells": per_cells, "truth_ids": np.array(sim.ids)[present], "truth_xy": truth_xy,
                 "truth_v": truth_v, "truth_returns": np.array(near, dtype=int),
             })
         companions = sorted(sim.companions())

@@ -202,3 +202,78 @@ def test_member_who_sped_up_while_hidden_is_reacquired_under_its_id():
     assert len(tracks) == 2
     assert b_id in {tk.id for tk in tracks}
     assert max(tracks, key=lambda tk: tk.x).id == b_id
+
+
+def test_a_hidden_track_that_stood_stays_put_while_a_group_walks_past():
+    """A bin-like thing (standing, seen for seconds) falls in the shadow of a passing walker.
+
+    It must stay where it stood: walking it on with the passer-by would carry a ghost along.
+    """
+    tr = PeopleTracker()
+    sensor = np.zeros(2)
+    t = 0.0
+    for _ in range(20):  # it stands at (4, 0) for 2 s; the walker approaches from the side
+        tr.step(t, np.array([[4.0, 0.0], [2.0, -1.0 + 0.5 * t]]), sensor)
+        t = round(t + DT, 6)
+    (stander,) = [k for k in tr._tracks if abs(k.x[0] - 4.0) < 0.3]
+    for _ in range(20):  # the walker now walks along the line of sight at (2, 0), away; the stander is hidden
+        tr.step(t, np.array([[2.0 + 0.6 * (t - 2.0), 0.0]]), sensor)
+        t = round(t + DT, 6)
+    assert stander.occluded
+    assert stander.x[0] == pytest.approx(4.0, abs=0.1) and stander.x[1] == pytest.approx(0.0, abs=0.1)
+
+
+def test_a_hidden_walker_still_walks_with_its_group():
+    """The other side of the rule above: a person who was walking when hidden walks on (B behind A)."""
+    tr = PeopleTracker()
+    sensor = np.zeros(2)
+    t = 0.0
+    while t < 4.0:
+        a = [2.0 + t, 0.0]
+        b = [3.2 + t, 0.6 if t < 1.0 else 0.0]
+        tr.step(t, np.array([a, b] if t < 1.5 else [a]), sensor)
+        t = round(t + DT, 6)
+    b_track = max(tr._tracks, key=lambda k: k.x[0])
+    assert b_track.occluded
+    assert b_track.x[0] == pytest.approx(3.2 + 3.9, abs=0.4)
+
+
+def test_the_wide_reacquire_gate_is_for_reported_people_only():
+    """An unreported track (clutter-shaped) does not take a detection 1 m off with the grown gate."""
+    cfg = TrackerConfig()
+    sensor = np.zeros(2)
+    for score, expect_same in ((0.05, False), (0.95, True)):
+        tr = PeopleTracker(cfg)
+        t = 0.0
+        for _ in range(10):
+            tr.step(t, np.array([[4.0, 0.0], [2.0, 0.0]]), sensor, np.array([score, 0.95]))
+            t = round(t + DT, 6)
+        (far,) = [k for k in tr._tracks if abs(k.x[0] - 4.0) < 0.3]
+        for _ in range(20):  # hidden behind the nearer person for 2 s
+            tr.step(t, np.array([[2.0, 0.0]]), sensor, np.array([0.95]))
+            t = round(t + DT, 6)
+        tr.step(t, np.array([[2.0, 0.0], [4.0, 1.0]]), sensor, np.array([0.95, 0.5]))  # something 1 m off
+        got = [k for k in tr._tracks if k.id == far.id]
+        assert (bool(got) and abs(got[0].x[1] - 1.0) < 0.3) == expect_same
+
+
+def test_a_hidden_member_does_not_take_the_detection_of_the_person_in_front():
+    """In single file, B hides behind A; B's coasting prediction drifts back onto A's next detection,
+    which jumps sideways (half of A hidden). A keeps its detection and its ID, and B lives on hidden."""
+    tr = PeopleTracker()
+    sensor = np.zeros(2)
+    t = 0.0
+    while t < 3.0:  # A at 2 m ahead, B 0.8 m behind A, both walking away; B hidden from t = 1
+        a = [2.0 + t, 0.0]
+        b = [2.8 + t, 0.0]
+        tr.step(t, np.array([a, b] if t < 1.0 else [a]), sensor)
+        t = round(t + DT, 6)
+    ids = {k.id for k in tr._tracks if k.confirmed}
+    a_track = min(tr._tracks, key=lambda k: k.x[0])
+    b_track = max(tr._tracks, key=lambda k: k.x[0])
+    b_track.x[0] -= 0.3  # B's prediction ran back towards A while hidden
+    a_track.x[1] += 0.2  # and A's estimate drifted sideways on biased detections
+    tr.step(t, np.array([[2.0 + t, -0.2]]), sensor)  # A's detection, off to the other side
+    assert b_track.misses > 0  # B did not take A's detection: it is still hidden, behind A
+    assert b_track.occluded
+    assert {k.id for k in tr._tracks if k.confirmed} == ids  # and nobody was merged away

@@ -14,12 +14,18 @@ Why these choices:
   reasoning reads an ID switch as someone leaving.
 * **Occlusion reasoning.** Beside a group, a LiDAR 0.4 m up sees members behind each
   other for many seconds at a time. A missed track lying in the shadow of a nearer
-  detection is *hidden*, not gone: it lives (up to ``occluded_max_s``), walks with the
-  visible people around it (a group moves together; its own velocity would carry it
-  out of the shadow), and is reported at its prediction with a confidence that falls
-  with the time unseen, so consumers can tell a belief from a sighting. When it
-  reappears it is re-acquired with a gate that grows with the time unseen
-  (``reacquire_*``), from detections no visible track explains.
+  detection is *hidden*, not gone: it lives (up to ``occluded_max_s``), and is reported
+  at its prediction (for up to ``report_occluded_s``) with a confidence that falls with
+  the time unseen, so consumers can tell a belief from a sighting. A person who was
+  walking when last seen walks on with the visible people around it (a group moves
+  together; its own velocity would carry it out of the shadow); one that stood (a
+  standing person, a bin, a box face) stays where it stood, or it would be carried along
+  beside the passing group as a ghost. When a person reappears they are re-acquired with
+  a gate that grows with the time unseen (``reacquire_*``), from detections no visible
+  track explains; a hidden track never takes the detection of the person in front of it
+  whom another track follows (``_own_occluders``). Reporting a hidden person for seconds,
+  not a minute: in single file through a passage everything behind the first walker is
+  "in a shadow", and a duplicate track there would walk on as a ghost for as long.
 * A **history window** of filtered positions per track feeds the reasoners' trajectory
   similarity.
 
@@ -40,6 +46,7 @@ from scipy.optimize import linear_sum_assignment
 
 from bt_companion.arrays import finite_rows_mask
 from bt_companion.model import Track
+from bt_companion.perception.shape import wrap_pi
 from bt_companion.settings import check_settings, setting
 
 _BIG = 1e6
@@ -60,7 +67,7 @@ class TrackerConfig:
     report_coast_s: float = setting(1.2, "coasting tracks are reported for this long", minimum=0.0)
     occluded_max_s: float = setting(60.0, "a track hidden behind a nearer person lives this long unseen",
                                     minimum=0.0)
-    report_occluded_s: float = setting(60.0, "... and is reported for this long (at its prediction)", minimum=0.0)
+    report_occluded_s: float = setting(6.0, "... and is reported for this long (at its prediction)", minimum=0.0)
     max_pos_std_m: float = setting(0.6, "cap on a coasting track's position spread", above=0.0)
     reacquire_growth_mps: float = setting(0.3, "an unseen track's gate grows this much per second unseen ...",
                                           minimum=0.0)
@@ -78,8 +85,8 @@ class TrackerConfig:
     evidence_motion_step: float = setting(0.5, "what walking says a scan (clutter never walks), up to "
                                           "report_evidence + 0.5", minimum=0.0)
     walking_speed_mps: float = setting(0.35, "a track this fast is walking", above=0.0)
-    walk_window_s: float = setting(1.0, "... and a hidden track walks on with its group if it covered walking "
-                                   "distance over this much of its last hits", above=0.0)
+    walk_window_s: float = setting(1.0, "... and a hidden track that did not cover walking distance over this "
+                                   "much of its last hits stood: it stays put", above=0.0)
     twin_radius_m: float = setting(0.4, "an unseen track this close to one seen now is the same person: merged",
                                    minimum=0.0)
 
@@ -122,6 +129,8 @@ class _KalmanTrack:
         self.x = np.array([xy[0], xy[1], 0.0, 0.0])
         self.evidence = 0.0
         self.person = False  # reported as a person: evidence reached report_evidence, not yet below keep
+        # filtered positions at the last hits, for whether it was walking when last seen
+        self.hit_history: deque[tuple[float, float, float]] = deque([(t, float(xy[0]), float(xy[1]))])
         self.add_evidence(evidence, cfg)
         self.p = np.diag([cfg.meas_std_m**2, cfg.meas_std_m**2, cfg.init_speed_std**2, cfg.init_speed_std**2])
         self.t = t
@@ -133,21 +142,20 @@ class _KalmanTrack:
         self.confirmed = cfg.birth_hits <= 1
         self.history: deque[tuple[float, float, float]] = deque()
         self.history.append((t, float(xy[0]), float(xy[1])))
-        # filtered positions at the last hits, for whether it was walking when last seen
-        self.hit_history: deque[tuple[float, float, float]] = deque([(t, float(xy[0]), float(xy[1]))])
 
-    def was_walking(self, cfg: TrackerConfig) -> bool:
-        """Whether it moved at walking speed over (about) the last ``walk_window_s`` of its hits.
+    def stood(self, cfg: TrackerConfig) -> bool:
+        """Whether it stood still over (about) the last ``walk_window_s`` of its hits.
 
-        Judged from where it was seen, not from the velocity estimate: one jumpy
-        detection of a box face swings the velocity past walking speed for a scan, but
-        does not carry the box a walking distance over a second.
+        Judged from where it was seen, not from the velocity estimate: one jumpy detection
+        of a box face swings the velocity past walking speed for a scan, but does not carry
+        the box a walking distance over a second. A track seen over less than half the
+        window is too young to tell (False): a passer-by first seen a few scans ago walks on.
         """
         t0, x0, y0 = self.hit_history[0]
         t1, x1, y1 = self.hit_history[-1]
         if t1 - t0 < 0.5 * cfg.walk_window_s:
             return False
-        return math.hypot(x1 - x0, y1 - y0) >= cfg.walking_speed_mps * (t1 - t0)
+        return math.hypot(x1 - x0, y1 - y0) < cfg.walking_speed_mps * (t1 - t0)
 
     def add_evidence(self, llr: float, cfg: TrackerConfig, seen_clearly: bool = True) -> None:
         """Fold one scan's log-odds in (naive Bayes over scans, saturating) and update ``person``.
@@ -298,7 +306,9 @@ class PeopleTracker:
                 group = tentative
             if not group or free.size == 0:
                 continue
-            pairs = self._reacquire(group, z[free], t) if stage == "reacquire" else self._assign(group, z[free])
+            zs = z[free]
+            blocked = self._own_occluders(group, zs, sensor_xy)
+            pairs = self._reacquire(group, zs, t, blocked) if stage == "reacquire" else self._assign(group, zs, blocked)
             for ti, di in pairs:
                 tr = group[ti]
                 tr.update(z[free[di]], cfg)
@@ -405,18 +415,59 @@ class PeopleTracker:
                 continue
             tr.occluded = True
             tr.last_seen_t = t
-            if not (tr.person and tr.was_walking(cfg)):
-                # a standing person, or a thing the evidence does not call a person (a bin, a box
-                # face), stays where it was last seen: walking it with the passing group would
-                # carry a ghost along beside them, and let it steal a member's detection later
+            if tr.stood(cfg):
+                # it stood when last seen (a standing person, a bin, a box face): it stays where it
+                # was; walking it with the passing group would carry a ghost along beside them
                 tr.x[2:] = 0.0
                 continue
+            if not tr.person:
+                continue  # not (yet) a person: its own motion, not the group's
             if seen_xy.shape[0]:
                 close = np.hypot(*(seen_xy - tr.x[:2]).T) < cfg.neighbour_radius_m
                 if close.any():  # people walk with their group: borrow its velocity
                     tr.x[2:] = 0.5 * tr.x[2:] + 0.5 * seen_v[close].mean(axis=0)
 
-    def _reacquire(self, group: list[_KalmanTrack], z: np.ndarray, t: float) -> list[tuple[int, int]]:
+    def _own_occluders(self, group: list[_KalmanTrack], z: np.ndarray, sensor_xy: np.ndarray | None
+                       ) -> np.ndarray | None:
+        """(T, M) mask: detection m is the occluder of hidden person t, and another track's.
+
+        A person judged hidden at the last scan is behind a nearer detection, and that
+        detection is the person casting the shadow. A hidden member whose prediction has
+        drifted onto the one in front (a coasting track's gate is wide) would otherwise take
+        their detection, and the front person's own track, now unseen beside it, would be
+        merged away: one ID switch and one person lost. Only a detection in front of the
+        hidden track, in its shadow, that is the nearest detection to a track seen at the last
+        scan (and within ``gate_m`` of it) is kept from it: a lone detection in front of a hidden track is the hidden
+        person, whose prediction ran ahead while they slowed.
+        """
+        if sensor_xy is None or z.shape[0] == 0 or not any(tr.occluded and tr.person for tr in group):
+            return None
+        cfg = self.config
+        seen = [tr for tr in self._tracks if tr.confirmed and tr.misses == 0]
+        if not seen:
+            return None
+        seen_xy = np.array([tr.x[:2] for tr in seen])
+        dist = np.hypot(seen_xy[:, None, 0] - z[None, :, 0], seen_xy[:, None, 1] - z[None, :, 1])
+        # a seen track claims the detection nearest to it, if within the gate
+        reach = (dist <= cfg.gate_m) & (dist == dist.min(axis=1, keepdims=True))
+        rel = z - sensor_xy
+        rng = np.hypot(rel[:, 0], rel[:, 1])
+        bearing = np.arctan2(rel[:, 1], rel[:, 0])
+        shadow = np.arctan2(cfg.occluder_half_width_m, np.maximum(rng, 1e-3))
+        blocked = np.zeros((len(group), z.shape[0]), dtype=bool)
+        for i, tr in enumerate(group):
+            if not (tr.occluded and tr.person):
+                continue
+            d = tr.x[:2] - sensor_xy
+            r_t = math.hypot(d[0], d[1])
+            gap = np.abs(wrap_pi(bearing - math.atan2(d[1], d[0])))
+            others = [k for k, o in enumerate(seen) if o is not tr]
+            claimed = reach[others].any(axis=0) if others else np.zeros(z.shape[0], dtype=bool)
+            blocked[i] = (rng < r_t - 0.15) & (gap < shadow) & claimed
+        return blocked if blocked.any() else None
+
+    def _reacquire(self, group: list[_KalmanTrack], z: np.ndarray, t: float, blocked: np.ndarray | None = None
+                   ) -> list[tuple[int, int]]:
         """Match unseen tracks to detections nobody claimed, within a gate that grows while unseen.
 
         A member hidden for seconds is predicted walking with the group, but people change
@@ -430,12 +481,15 @@ class PeopleTracker:
         pos = np.array([tr.x[:2] for tr in group])
         d = np.linalg.norm(pos[:, None, :] - z[None, :, :], axis=2)
         ok = d <= gates[:, None]
+        if blocked is not None:
+            ok &= ~blocked
         if not ok.any():
             return []
         rows, cols = linear_sum_assignment(np.where(ok, d, _BIG))
         return [(int(i), int(j)) for i, j in zip(rows, cols, strict=True) if ok[i, j]]
 
-    def _assign(self, group: list[_KalmanTrack], z: np.ndarray) -> list[tuple[int, int]]:
+    def _assign(self, group: list[_KalmanTrack], z: np.ndarray, blocked: np.ndarray | None = None
+                ) -> list[tuple[int, int]]:
         """Pairs (track index, detection index) of the gated minimum-cost assignment."""
         cfg = self.config
         r = cfg.meas_std_m**2
@@ -448,6 +502,8 @@ class PeopleTracker:
         m2 = np.einsum("tmi,tij,tmj->tm", d, s_inv, d)
         eu = np.sqrt((d * d).sum(axis=2))
         ok = (m2 <= cfg.gate_chi2) & (eu <= cfg.gate_m)
+        if blocked is not None:
+            ok &= ~blocked
         # Mahalanobis plus log-det: a coasting track with a wide gate does not win
         # a detection that a well-localised neighbour explains better.
         cost = np.where(ok, m2 + np.log(np.maximum(det, 1e-12))[:, None], _BIG)
