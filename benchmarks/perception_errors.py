@@ -40,7 +40,9 @@ import numpy as np
 
 from bt_companion.perception.metrics import TrackingScore, combine, gated_assignment
 from bt_companion.perception.pipeline import HIDDEN_FRAC as _HF
+from bt_companion.perception.pipeline import StaticGround, seen_through_gaps
 from bt_companion.perception.track import PeopleTracker, TrackerConfig
+from bt_companion.perception.types import Detection, DetectionResult
 
 # what-ifs: HIDDEN_FRAC=1.1 gives every detection walking credit, seen through gaps or not
 HIDDEN_FRAC = float(os.environ.get("HIDDEN_FRAC", _HF))
@@ -62,12 +64,21 @@ def replay(data: dict, detector: str, cfg: TrackerConfig, events: list | None = 
            ) -> tuple[TrackingScore, Counter]:
     """Run the tracker over one recorded episode; return its score and the error causes (scans)."""
     tracker = PeopleTracker(cfg)
+    static = StaticGround()
     score = TrackingScore()
     causes: Counter = Counter()
     for scan in data["scans"]:
         d = scan["dets"][detector]
         sensor_xy = scan["sensor"][:2]
-        tracks = tracker.step(scan["t"], d[:, :2], sensor_xy, d[:, 2], d[:, 3] > HIDDEN_FRAC)
+        if "cells" in scan and not os.environ.get("GAPS_ONLY"):  # the pipeline's test, on the recorded cells
+            obst, cells = scan["cells"][detector]
+            result = DetectionResult(
+                detections=tuple(Detection(x=r[0], y=r[1], score=r[2], hidden_frac=r[3]) for r in d),
+                obstacles=np.asarray(obst, dtype=float), detection_cells=tuple(np.asarray(c, float) for c in cells))
+            hidden = seen_through_gaps(result, static, scan["t"])
+        else:  # recorded without cells: the gaps alone
+            hidden = d[:, 3] > HIDDEN_FRAC
+        tracks = tracker.step(scan["t"], d[:, :2], sensor_xy, d[:, 2], hidden)
         if scan["t"] < WARMUP_S:
             continue
         t_ids = np.array([tr.id for tr in tracks])
@@ -113,12 +124,12 @@ def replay(data: dict, detector: str, cfg: TrackerConfig, events: list | None = 
             dist = np.hypot(*(g_xy - t_xy[c]).T) if len(g_xy) else np.array([np.inf])
             why = "ghost_near_person" if dist.min() < 1.0 else "clutter"
             causes["fp:" + why] += 1
-            tr = internal.get(int(t_ids[c]))
-            if events is not None and tr is not None:
+            fp_tr = internal.get(int(t_ids[c]))
+            if events is not None and fp_tr is not None:
                 near_p = int(g_ids[int(np.argmin(dist))]) if len(g_xy) else -1
-                events.append((scan["t"], f"fp T{tr.id}", why,
-                               f"ev={tr.evidence:.1f} occ={tr.occluded} coast={scan['t'] - tr.last_hit_t:.1f}s "
-                               f"v={np.hypot(*tr.x[2:]):.2f}",
+                events.append((scan["t"], f"fp T{fp_tr.id}", why,
+                               f"ev={fp_tr.evidence:.1f} occ={fp_tr.occluded} "
+                               f"coast={scan['t'] - fp_tr.last_hit_t:.1f}s v={np.hypot(*fp_tr.x[2:]):.2f}",
                                f"nearest P{near_p} {dist.min():.2f}m at ({t_xy[c, 0]:.1f},{t_xy[c, 1]:.1f})"))
     return score, causes
 

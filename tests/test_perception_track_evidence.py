@@ -9,7 +9,7 @@ import pytest
 
 from bt_companion.io import SensorExtrinsic
 from bt_companion.model import Pose2D, RobotState
-from bt_companion.perception.pipeline import HIDDEN_FRAC, PeoplePerception
+from bt_companion.perception.pipeline import HIDDEN_FRAC, PeoplePerception, StaticGround
 from bt_companion.perception.track import PeopleTracker, TrackerConfig, scan_evidence
 from bt_companion.perception.types import Detection, DetectionResult
 
@@ -204,3 +204,55 @@ def test_the_pipeline_hands_scores_and_hidden_flags_to_the_tracker(score, hidden
     for k in range(30):
         tracks = perception.process(np.zeros((0, 3), dtype=np.float32), k * DT, robot, SensorExtrinsic(z=0.4)).tracks
     assert (len(tracks) == 1) is expected
+
+
+# -- seen through gaps: a piece of something static, or a walker behind the group -------------
+
+class _BehindGaps:
+    """One detection seen through gaps (mostly shadowed), moving at walking pace along a line.
+
+    With ``on_static`` it slides along a box face that the detector reported as an obstacle
+    beside it a moment before (the face seen between walkers' legs); without, it walks on free
+    ground behind the group (a member about to join, seen through the same gaps).
+    """
+
+    name = "behind_gaps"
+
+    def __init__(self, on_static: bool) -> None:
+        self.on_static, self.t = on_static, 0.0
+
+    def detect(self, points: np.ndarray, sensor: Pose2D, sensor_z_m: float = 0.4) -> DetectionResult:
+        x = 3.0 + 0.8 * self.t
+        det = Detection(x=x, y=1.0, n_points=50, score=0.5, hidden_frac=0.9)
+        cells = np.array([[x + dx, 1.0 + dy] for dx in (-0.1, 0.0, 0.1) for dy in (-0.1, 0.0, 0.1)])
+        self.t += DT
+        if self.on_static:  # the whole face, x in 2.5..9 at y = 1, is an obstacle where the piece is not
+            face = np.array([[fx, fy] for fx in np.arange(2.5, 9.0, 0.1) for fy in (0.9, 1.0, 1.1)
+                             if abs(fx - x) > 0.25])
+        else:
+            face = np.zeros((0, 2))
+        return DetectionResult(detections=(det,), obstacles=face, detection_cells=(cells,))
+
+
+@pytest.mark.parametrize(("on_static", "expected"), [(True, False), (False, True)])
+def test_a_piece_seen_through_gaps_earns_walking_credit_only_off_static_ground(on_static, expected):
+    perception = PeoplePerception(detector=_BehindGaps(on_static))
+    robot = RobotState(t=0.0, x=0.0, y=0.0, yaw=0.0)
+    tracks = ()
+    for k in range(40):
+        tracks = perception.process(np.zeros((0, 3), dtype=np.float32), k * DT, robot, SensorExtrinsic(z=0.4)).tracks
+    assert (len(tracks) == 1) is expected
+
+
+def test_static_ground_counts_obstacles_from_a_moment_ago_not_the_last_scans():
+    ground = StaticGround(cell_m=0.1, window_s=3.0, recent_s=0.5)
+    piece = np.array([[1.05, 1.05], [1.15, 1.05]])
+    ground.add(0.0, np.array([[1.05, 1.05]]))  # half the piece's cells were an obstacle at t = 0
+    # no scan old enough yet: everything counts as static (the gaps alone decide, as before)
+    assert ground.fractions(0.3, [piece]) == pytest.approx([1.0])
+    ground.add(0.3, np.zeros((0, 2)))
+    assert ground.fractions(0.6, [piece]) == pytest.approx([0.5])
+    ground.add(0.6, np.array([[5.0, 5.0]]))
+    assert ground.fractions(0.9, [piece]) == pytest.approx([0.5])  # the scan at 0.6 is too recent to count
+    assert ground.fractions(3.2, [piece]) == pytest.approx([0.0])  # t = 0 forgotten, later scans free there
+    assert ground.fractions(3.2, [np.zeros((0, 2))]) == pytest.approx([0.0])

@@ -7,6 +7,7 @@ what is measured is what the robot runs.
 from __future__ import annotations
 
 import time
+from collections import deque
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -38,6 +39,75 @@ HIDDEN_FRAC = 0.5
 # (a body's radius and the filter's lag).
 CLAIM_RADIUS_M = 0.6
 BODY_RADIUS_M = 0.4
+# A detection seen through gaps earns no credit for moving only where this share of its cells
+# held an obstacle a moment ago (StaticGround): a walker behind the group, seen through the
+# same gaps as a box face, stands on free ground.
+STATIC_FRAC = 0.2
+
+
+class StaticGround:
+    """Which grid cells held an obstacle (the detector's non-person layer) over the last few seconds.
+
+    Why: a stretch of box face or wall seen between walkers' legs is a person-sized piece
+    that moves with the gaps, at the walkers' pace, and must earn no credit for moving; a
+    person walking behind the group, seen through the same gaps, must. What tells them
+    apart is where they are: the face lies on cells that were an obstacle (the rest of
+    the face, seen a moment earlier) and a walker does not, since nobody walks through a
+    bin. Scans from ``recent_s`` to ``window_s`` ago count, so that a person's own cells
+    in the last scans (a body the detector called an obstacle for a scan) do not.
+    """
+
+    def __init__(self, cell_m: float = 0.1, window_s: float = 3.0, recent_s: float = 0.5) -> None:
+        self.cell_m = cell_m
+        self.window_s = window_s
+        self.recent_s = recent_s
+        self._past: deque[tuple[float, np.ndarray]] = deque()
+
+    def _keys(self, xy: np.ndarray) -> np.ndarray:
+        c = np.floor(np.asarray(xy, dtype=float).reshape(-1, 2) / self.cell_m).astype(np.int64)
+        return np.unique(c[:, 0] * (1 << 32) + c[:, 1])
+
+    def fractions(self, t: float, pieces: tuple[np.ndarray, ...] | list[np.ndarray]) -> np.ndarray:
+        """Share of each piece's cells that held an obstacle ``recent_s``..``window_s`` before ``t``.
+
+        1 for every piece while no scan is that old (the first half second of a run): with
+        nothing to go by, a piece seen through gaps is taken for static, as it was before
+        this test existed, rather than credited for moving.
+        """
+        old = [k for tt, k in self._past if t - self.window_s <= tt <= t - self.recent_s]
+        if not old:
+            return np.ones(len(pieces))
+        static = np.unique(np.concatenate(old))
+        out = np.zeros(len(pieces))
+        for i, cells in enumerate(pieces):
+            if cells.shape[0] and static.size:
+                out[i] = float(np.isin(self._keys(cells), static).mean())
+        return out
+
+    def add(self, t: float, obstacles: np.ndarray) -> None:
+        """Remember one scan's obstacle cells (K, 2) in odom."""
+        self._past.append((t, self._keys(obstacles)))
+        while self._past and self._past[0][0] < t - self.window_s:
+            self._past.popleft()
+
+    def reset(self) -> None:
+        self._past.clear()
+
+
+def seen_through_gaps(result: DetectionResult, static: StaticGround, t: float) -> np.ndarray:
+    """Per detection: is it a piece of something static seen through gaps (no credit for moving)?
+
+    Seen mostly through gaps in nearer things (``hidden_frac`` over ``HIDDEN_FRAC``), and
+    lying on ground that was an obstacle a moment ago (``STATIC_FRAC`` of its cells). A
+    detector that gives no cells falls back on the gaps alone. Remembers this scan's
+    obstacle cells in ``static`` afterwards.
+    """
+    gaps = np.array([d.hidden_frac > HIDDEN_FRAC for d in result.detections], dtype=bool)
+    cells = result.detection_cells
+    if cells and gaps.any():
+        gaps &= static.fractions(t, cells) > STATIC_FRAC
+    static.add(t, result.obstacles)
+    return gaps
 
 
 class PeoplePerception:
@@ -46,6 +116,7 @@ class PeoplePerception:
     def __init__(self, detector: Detector | None = None, tracker: PeopleTracker | None = None) -> None:
         self.detector: Detector = detector or ClassicalDetector()
         self.tracker = tracker or PeopleTracker()
+        self.static = StaticGround()
 
     def process(
         self, points: np.ndarray, t: float, robot: RobotState | Pose2D, extrinsic: SensorExtrinsic
@@ -55,7 +126,7 @@ class PeoplePerception:
         odom, sensor = sensor_to_odom(points, robot, extrinsic)
         result = self.detector.detect(odom, sensor, sensor_z_m=extrinsic.z)
         scores = np.array([d.score for d in result.detections], dtype=float)
-        hidden = np.array([d.hidden_frac > HIDDEN_FRAC for d in result.detections], dtype=bool)
+        hidden = seen_through_gaps(result, self.static, t)
         tracks = self.tracker.step(t, result.positions(), np.array([sensor.x, sensor.y]), scores, hidden)
         obstacles = self._unclaimed_cells(result, tracks)
         latency = (time.perf_counter() - start) * 1000.0
@@ -92,4 +163,4 @@ class PeoplePerception:
         return obstacles[d2 > BODY_RADIUS_M**2]
 
 
-__all__ = ["PeoplePerception", "PerceptionOutput"]
+__all__ = ["PeoplePerception", "PerceptionOutput", "StaticGround", "seen_through_gaps"]
