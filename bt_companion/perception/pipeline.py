@@ -77,11 +77,19 @@ class StaticGround:
         old = [k for tt, k in self._past if t - self.window_s <= tt <= t - self.recent_s]
         if not old:
             return np.ones(len(pieces))
-        static = np.unique(np.concatenate(old))
+        keys = [self._keys(c) for c in pieces]
+        want = np.concatenate(keys) if keys else np.zeros(0, dtype=np.int64)
+        hit = np.zeros(want.shape[0], dtype=bool)
+        for past in old:  # one sorted lookup a remembered scan (a union of them all costs 100x)
+            if past.size:
+                idx = np.minimum(np.searchsorted(past, want), past.size - 1)
+                hit |= past[idx] == want
         out = np.zeros(len(pieces))
-        for i, cells in enumerate(pieces):
-            if cells.shape[0] and static.size:
-                out[i] = float(np.isin(self._keys(cells), static).mean())
+        start = 0
+        for i, k in enumerate(keys):
+            if k.size:
+                out[i] = float(hit[start:start + k.size].mean())
+            start += k.size
         return out
 
     def add(self, t: float, obstacles: np.ndarray) -> None:
