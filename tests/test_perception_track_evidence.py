@@ -256,3 +256,16 @@ def test_static_ground_counts_obstacles_from_a_moment_ago_not_the_last_scans():
     assert ground.fractions(0.9, [piece]) == pytest.approx([0.5])  # the scan at 0.6 is too recent to count
     assert ground.fractions(3.2, [piece]) == pytest.approx([0.0])  # t = 0 forgotten, later scans free there
     assert ground.fractions(3.2, [np.zeros((0, 2))]) == pytest.approx([0.0])
+
+
+def test_a_static_piece_whose_centre_jitters_earns_no_walking_credit():
+    """A box face's centre jumps about from scan to scan (what is visible of it changes): the velocity
+    estimate swings past walking speed now and then, but over a second its hits go nowhere. Its shape
+    leans a little against a person (0.45 a scan): walking credit would tip it over."""
+    rng = np.random.default_rng(3)
+    tr = PeopleTracker()
+    reported = []
+    for k in range(60):
+        z = np.array([[4.0, 1.0]]) + rng.normal(0.0, 0.2, size=(1, 2))
+        reported.append(len(tr.step(k * DT, z, SENSOR, np.array([0.45]), np.array([False]))))
+    assert not any(reported)

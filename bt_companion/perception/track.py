@@ -167,11 +167,14 @@ class _KalmanTrack:
         Standing still says nothing either way: people stand too, and they are told from
         clutter by their shape alone. A piece seen mostly through gaps in nearer things
         earns nothing for moving: a stretch of wall or box face seen between walkers' legs
-        moves with the gaps, at the walkers' pace.
+        moves with the gaps, at the walkers' pace. Nor does one whose hits over the last
+        ``walk_window_s`` show it standing (``stood``): a static thing whose centre jitters
+        from scan to scan swings the velocity estimate past walking speed now and then.
         """
         e = float(np.clip(self.evidence + llr, -cfg.evidence_cap, cfg.evidence_cap))
         ceiling = cfg.report_evidence + 0.5
-        if seen_clearly and e < ceiling and math.hypot(self.x[2], self.x[3]) >= cfg.walking_speed_mps:
+        if seen_clearly and e < ceiling and math.hypot(self.x[2], self.x[3]) >= cfg.walking_speed_mps \
+                and not self.stood(cfg):
             e = min(e + cfg.evidence_motion_step, ceiling)
         self.evidence = e
         if self.evidence >= cfg.report_evidence:
