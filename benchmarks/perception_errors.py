@@ -20,6 +20,11 @@ false positives (a reported track in range matching nobody):
 Runs of the same (who, cause) in consecutive scans are printed as one event with its
 start time and length; the counts are totals of scans.
 
+What-ifs (environment): ``TRACK_MODULE=/path/track.py`` replays another version of the
+tracker (before/after on the same detections), ``GAPS_ONLY=1`` flags a detection "seen
+through gaps" on its shadowed share alone (the pipeline before ``StaticGround``; episodes
+recorded without cells always do), ``HIDDEN_FRAC=1.1`` flags none.
+
 Usage::
 
     python benchmarks/perception_errors.py --cache /tmp/perc_cache --scenario s2_obstacles --seeds 0 1 \
