@@ -53,6 +53,7 @@ from dataclasses import dataclass, fields, replace
 from typing import Any, ClassVar
 
 import numpy as np
+from scipy.spatial import cKDTree
 
 from bt_companion.errors import ConfigError
 from bt_companion.model import Cell, Group, Scene
@@ -128,6 +129,16 @@ class CellParams:
     ``predict_s[0]`` seconds (constant velocity) are excluded too. ``between_angle_deg``: a
     cell that sees two members (closer than ``between_pair_max_m`` to each other) under an
     angle wider than this is between them.
+
+    ``path_lookahead_s``: while the group walks, a cell that carried along with the group (at
+    its mean velocity) comes within the space's obstacle clearance of an obstacle in this many
+    seconds is excluded too, as long as some other cell stays admissible (0 turns it off). Why:
+    in front of a narrow passage the cells beside the group run into its walls a few seconds
+    later; a companion falls in behind *before* the passage rather than being squeezed out of
+    its place in it, and a slot that will be gone by then is a poor answer for any reasoner
+    whose answer takes seconds to come (the paper's VLMs take 0.7-3.9 s) or for a robot that
+    needs a few seconds to change places (2-3 m from beside to behind the group). Only
+    obstacles count: people move, and their next seconds are the ``predict_s`` terms.
     """
 
     lateral_gap_m: float = 1.0
@@ -149,6 +160,7 @@ class CellParams:
     between_angle_deg: float = 100.0
     between_pair_max_m: float = 4.0
     moving_speed_mps: float = 0.2
+    path_lookahead_s: float = 5.0
 
 
 def _checked_param(key: str, value: Any, default: Any) -> Any:
@@ -497,6 +509,12 @@ def cell_costs(
         soon = (df < p.predicted_clearance_m) & ~excluded
         n_future = int(soon.sum())
         excluded |= soon
+    n_path = 0
+    if walking and p.path_lookahead_s > 0:
+        doomed = path_runs_into_obstacle(space, scene.obstacles, p.path_lookahead_s) & ~excluded
+        if doomed.any() and not (excluded | doomed).all():  # never the last admissible cells
+            n_path = int(doomed.sum())
+            excluded |= doomed
     total = lateral + longitudinal + obstacle + people
     total = total + p.w_robot * np.linalg.norm(space.centres - scene.robot.position, axis=2)
     slot = slot if slot is not None else previous_slot(space, previous)
@@ -509,9 +527,41 @@ def cell_costs(
     total = np.where(excluded, np.inf, total)
     why = (
         f"{space.n_rows}x{space.n_cols} grid; excluded {n_unsafe} unsafe, {int(between.sum())} between members, "
-        f"{int(ahead.sum())} ahead of the group, {n_future} about to be walked into"
+        f"{int(ahead.sum())} ahead of the group, {n_future} about to be walked into, "
+        f"{n_path} running into an obstacle within {p.path_lookahead_s:g} s"
     )
     return total, why
+
+
+def path_runs_into_obstacle(space: InteractionSpace, obstacles: np.ndarray, horizon_s: float) -> np.ndarray:
+    """(M, N) True where a cell, carried with the group at its mean velocity for up to
+    ``horizon_s``, comes closer than the space's obstacle clearance to an obstacle point.
+
+    The cell's path is sampled every half cell: with the default clearance (0.6 m) and cells
+    (0.5 m) a point between two samples is missed only if it lies 0.587-0.6 m from the path.
+    A group standing still (zero velocity) sweeps nothing. Cells already within the clearance
+    now are True as well.
+    """
+    out = np.zeros(space.unsafe.shape, dtype=bool)
+    pts = np.asarray(obstacles, dtype=float).reshape(-1, 2)
+    v = np.asarray(space.velocity, dtype=float)
+    speed = float(np.hypot(*v))
+    if len(pts) == 0 or speed <= 0.0 or horizon_s <= 0.0:
+        return out
+    clearance = space.params.obstacle_clearance_m
+    flat = space.centres.reshape(-1, 2)
+    reach = v * horizon_s
+    lo = np.minimum(flat.min(axis=0), flat.min(axis=0) + reach) - clearance
+    hi = np.maximum(flat.max(axis=0), flat.max(axis=0) + reach) + clearance
+    pts = pts[np.all((pts >= lo) & (pts <= hi), axis=1)]
+    if len(pts) == 0:
+        return out
+    steps = max(1, math.ceil(speed * horizon_s / (space.params.delta_m / 2.0)))
+    taus = np.linspace(0.0, horizon_s, steps + 1)
+    swept = flat[:, None, :] + taus[None, :, None] * v[None, None, :]  # (C, S, 2)
+    d, _ = cKDTree(pts).query(swept.reshape(-1, 2), k=1)
+    hit = (np.asarray(d).reshape(len(flat), len(taus)) < clearance).any(axis=1)
+    return np.asarray(hit, dtype=bool).reshape(space.unsafe.shape)
 
 
 @dataclass(frozen=True)

@@ -375,15 +375,43 @@ def live_slot(answered: Cell, asked: InteractionSpace, live: InteractionSpace,
     (or ``by_place``: the group changed), the live cell at the same place relative to the group.
 
     The grid's shape follows the group's extent, so it gains or loses a row when a member's
-    tracked position jitters across a cell boundary. The (row, col) of a grid of another
-    shape names another place; the cell's position in the group's frame (relative to the
-    group centre, along its heading) is what the model chose, so that is carried over.
-    None if that place is outside the live grid.
+    tracked position jitters across a cell boundary, and a column or three when the group
+    falls into single file or spreads out again. The (row, col) of a grid of another shape
+    names another place; the cell's place in the group's frame is what the model chose, so
+    that is carried over (:func:`place_in_group_frame`). None if that place is outside the
+    live grid.
     """
     if not by_place and (asked.n_rows, asked.n_cols) == (live.n_rows, live.n_cols):
         return answered.row, answered.col
-    local = asked.to_local(np.array([answered.x, answered.y]))
+    local = place_in_group_frame(asked.to_local(np.array([answered.x, answered.y])), asked, live)
     return live.index_of(live.to_odom(local))
+
+
+def place_in_group_frame(local: np.ndarray, asked: InteractionSpace, live: InteractionSpace) -> np.ndarray:
+    """A point of ``asked``'s grid frame, moved to the same place relative to ``live``'s group.
+
+    Per axis of the group's frame (along its walk, across it): a point beyond the members'
+    extent (behind the last member, beside the outermost one) keeps its distance from that
+    edge; a point within the extent keeps its share of it. Why not the offset from the centre:
+    a group that falls into single file grows metres long and narrow, and one that spreads out
+    again shrinks back; a cell 1.5 m behind the last member, measured from the centre, would
+    then be inside the group or beyond the end of the grid, while "behind the group, at this
+    distance" and "beside it, at this gap" are what a chosen cell means. It is also how eq. 3
+    anchors the grid to the members' extent, so a cell behind (beside on the right of) the
+    group keeps its column (row) number, counted from the grid's near end.
+    """
+    out = np.array(local, dtype=float)
+    for axis, (lo, hi, lo2, hi2) in enumerate(((asked.x_min, asked.x_max, live.x_min, live.x_max),
+                                               (asked.y_min, asked.y_max, live.y_min, live.y_max))):
+        q = float(out[axis])
+        if q < lo:
+            out[axis] = lo2 + (q - lo)
+        elif q > hi:
+            out[axis] = hi2 + (q - hi)
+        else:  # within the extent (a group in single file has none across: its lane is its middle)
+            share = (q - lo) / (hi - lo) if hi > lo else 0.5
+            out[axis] = lo2 + share * (hi2 - lo2)
+    return out
 
 
 def walk_yaw(scene: Scene, group: Group) -> float | None:
@@ -396,4 +424,4 @@ def walk_yaw(scene: Scene, group: Group) -> float | None:
 
 
 __all__ = ["CellQuestion", "CellTick", "GroupQuestion", "GroupQuestionConfig", "GroupTick", "live_slot",
-           "nudge_to_safe", "walk_yaw"]
+           "nudge_to_safe", "place_in_group_frame", "walk_yaw"]
