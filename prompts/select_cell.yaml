@@ -11,7 +11,7 @@
 # Bump `version` whenever the wording changes: it is recorded with every answer.
 format: bt_companion.prompt/1
 question: select_cell
-version: 2
+version: 3
 system: |
   You are the social-navigation module of an omnidirectional mobile robot that walks with a
   group of people as their companion. You read a picture of the group's interaction space, a
@@ -42,7 +42,10 @@ steps:
     group in the rows it spans (the robot must not block the group's path).
   - >-
     Obstacles. Compare the free space on the group's two sides (rows below and above it) and
-    prefer the side with more room, away from black obstacle dots.
+    prefer the side with more room, away from black obstacle dots. Look ahead too: the cells
+    move with the group, so a cell beside it whose row runs into obstacle dots in the columns
+    ahead (a narrow passage the group walks into) is gone in a few seconds; then prefer a safe
+    cell behind the group, in the rows it spans, and fall in behind before the passage.
   - >-
     Social norms. Prefer a cell beside the group, level with the members (within the columns the
     members occupy), as near the nearest member as the rules allow: the first cell that is not

@@ -41,14 +41,14 @@ def walking_group(obstacles: np.ndarray, xs=(10.0, 10.0, 10.0), ys=(0.0, 0.8, -0
 
 
 def test_a_cell_whose_path_runs_into_a_wall_is_flagged_by_the_horizon():
-    walls = passage(13.0, 18.0)
+    walls = passage(12.0, 17.0)
     sc = walking_group(walls)
     space = build_space(sc, G)
     beside = space.index_of((10.0, -1.9))  # abreast on the right, 1.1 m past member 3
     behind = space.index_of((8.5, 0.0))  # 1.5 m behind the group, on its centre line
     assert beside is not None and behind is not None and space.is_safe(*beside) and space.is_safe(*behind)
-    soon = path_runs_into_obstacle(space, walls, 5.0)
-    assert soon[beside[0] - 1, beside[1] - 1]  # reaches x = 13 in ~2.7 s, 1 m inside the wall's line
+    soon = path_runs_into_obstacle(space, walls, 3.0)
+    assert soon[beside[0] - 1, beside[1] - 1]  # reaches the blocks (x = 12) in ~1.8 s
     assert not soon[behind[0] - 1, behind[1] - 1]  # the centre line stays 0.9 m from both walls
     assert not path_runs_into_obstacle(space, walls, 1.0)[beside[0] - 1, beside[1] - 1]  # not that soon
     standing = dataclasses.replace(space, velocity=(0.0, 0.0))
@@ -57,7 +57,7 @@ def test_a_cell_whose_path_runs_into_a_wall_is_flagged_by_the_horizon():
 
 
 def test_falls_in_behind_before_a_narrow_passage():
-    sc = walking_group(passage(13.0, 18.0))
+    sc = walking_group(passage(12.0, 17.0))
     space = build_space(sc, G)
     off = GeometricReasoner(path_lookahead_s=0.0).select_cell(sc, G, space, None)
     on = GeometricReasoner().select_cell(sc, G, space, None)

@@ -33,7 +33,10 @@ With a previous group, membership is kept with hysteresis:
 
 Cell (``select_cell``): every safe cell of the interaction space gets a cost, and the
 cheapest wins (see :class:`CellParams` for the terms). Hard rules first: never an unsafe
-cell, never between two members, never in the corridor in front of a walking group. Then
+cell, never between two members, never in the corridor in front of a walking group, and,
+while another cell is admissible, never a cell that, carried along with the walking group,
+runs into an obstacle within ``path_lookahead_s`` (so the robot falls in behind the group
+before a narrow passage instead of losing its place beside it inside). Then
 soft terms: walk beside the group (lateral gap ``lateral_gap_m`` from the outermost member
 on that side, abreast of the group centre), prefer the freer side (far from obstacles and
 from non-members, including where they will be in a second or two, which is what makes the
@@ -160,7 +163,7 @@ class CellParams:
     between_angle_deg: float = 100.0
     between_pair_max_m: float = 4.0
     moving_speed_mps: float = 0.2
-    path_lookahead_s: float = 5.0
+    path_lookahead_s: float = 3.0
 
 
 def _checked_param(key: str, value: Any, default: Any) -> Any:

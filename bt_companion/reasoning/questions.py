@@ -231,7 +231,9 @@ class CellQuestion(Question[CellTick, Cell]):
     while fresh, if it was asked about the same group, and if its cell is in the grid and
     safe *now*: the grid moves with the group, so the centre is taken from the live grid,
     and if the grid changed shape since, the cell at the same place relative to the group is
-    used (:func:`live_slot`). With no safe cell the value is None, so that a FixedCell sibling
+    used (:func:`live_slot`: the same distance behind the last member or beside the outermost
+    one, the same share of the group's extent level with it). With no safe cell the value is
+    None, so that a FixedCell sibling
     (in a Selector) takes over.
 
     Another reasoner's answer (a VLM's, seconds old when it comes) is kept longer
