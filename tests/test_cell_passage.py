@@ -60,7 +60,7 @@ def test_falls_in_behind_before_a_narrow_passage():
     sc = walking_group(passage(12.0, 17.0))
     space = build_space(sc, G)
     off = GeometricReasoner(path_lookahead_s=0.0).select_cell(sc, G, space, None)
-    on = GeometricReasoner().select_cell(sc, G, space, None)
+    on = GeometricReasoner(path_lookahead_s=3.0).select_cell(sc, G, space, None)
     assert off.ok and on.ok
     u_off, v_off = space.to_local(off.cell.position)
     assert abs(v_off) > 0.8 + 0.9 and abs(u_off) <= 0.5  # without it: beside, abreast, as in the open
@@ -70,7 +70,7 @@ def test_falls_in_behind_before_a_narrow_passage():
     # in the open nothing changes: the same cell as without the rule
     open_sc = walking_group(np.zeros((0, 2)))
     open_space = build_space(open_sc, G)
-    a = GeometricReasoner().select_cell(open_sc, G, open_space, None)
+    a = GeometricReasoner(path_lookahead_s=3.0).select_cell(open_sc, G, open_space, None)
     b = GeometricReasoner(path_lookahead_s=0.0).select_cell(open_sc, G, open_space, None)
     assert (a.cell.row, a.cell.col) == (b.cell.row, b.cell.col)
 

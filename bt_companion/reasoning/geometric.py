@@ -34,7 +34,7 @@ With a previous group, membership is kept with hysteresis:
 Cell (``select_cell``): every safe cell of the interaction space gets a cost, and the
 cheapest wins (see :class:`CellParams` for the terms). Hard rules first: never an unsafe
 cell, never between two members, never in the corridor in front of a walking group, and,
-while another cell is admissible, never a cell that, carried along with the walking group,
+while another cell is admissible and ``path_lookahead_s`` > 0 (off by default), never a cell that, carried along with the walking group,
 runs into an obstacle within ``path_lookahead_s`` (so the robot falls in behind the group
 before a narrow passage instead of losing its place beside it inside). Then
 soft terms: walk beside the group (lateral gap ``lateral_gap_m`` from the outermost member
@@ -135,7 +135,9 @@ class CellParams:
 
     ``path_lookahead_s``: while the group walks, a cell that carried along with the group (at
     its mean velocity) comes within the space's obstacle clearance of an obstacle in this many
-    seconds is excluded too, as long as some other cell stays admissible (0 turns it off). Why:
+    seconds is excluded too, as long as some other cell stays admissible. Off (0) by default: at
+    3 s it raised the VLM's steering on s2 from 0.80 to 0.84-0.85, but the offline reasoner
+    then lagged behind the group after the passage (s2 seed 0: 5.25 s, over the lag rule). Why:
     in front of a narrow passage the cells beside the group run into its walls a few seconds
     later; a companion falls in behind *before* the passage rather than being squeezed out of
     its place in it, and a slot that will be gone by then is a poor answer for any reasoner
@@ -163,7 +165,7 @@ class CellParams:
     between_angle_deg: float = 100.0
     between_pair_max_m: float = 4.0
     moving_speed_mps: float = 0.2
-    path_lookahead_s: float = 3.0
+    path_lookahead_s: float = 0.0
 
 
 def _checked_param(key: str, value: Any, default: Any) -> Any:
