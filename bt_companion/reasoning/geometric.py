@@ -34,9 +34,10 @@ With a previous group, membership is kept with hysteresis:
 Cell (``select_cell``): every safe cell of the interaction space gets a cost, and the
 cheapest wins (see :class:`CellParams` for the terms). Hard rules first: never an unsafe
 cell, never between two members, never in the corridor in front of a walking group, and,
-while another cell is admissible and ``path_lookahead_s`` > 0 (off by default), never a cell that, carried along with the walking group,
-runs into an obstacle within ``path_lookahead_s`` (so the robot falls in behind the group
-before a narrow passage instead of losing its place beside it inside). Then
+while another cell is admissible and ``path_lookahead_s`` > 0 (off by default), never a cell
+that, carried along with the walking group, runs into an obstacle within ``path_lookahead_s``
+(so the robot falls in behind the group before a narrow passage instead of losing its place
+beside it inside). Then
 soft terms: walk beside the group (lateral gap ``lateral_gap_m`` from the outermost member
 on that side, abreast of the group centre), prefer the freer side (far from obstacles and
 from non-members, including where they will be in a second or two, which is what makes the
