@@ -15,6 +15,7 @@ import numpy as np
 from bt_companion.io import SensorExtrinsic
 from bt_companion.model import Pose2D, RobotState, Track
 from bt_companion.perception.detect import ClassicalDetector
+from bt_companion.perception.shape import cell_keys
 from bt_companion.perception.track import PeopleTracker
 from bt_companion.perception.transform import sensor_to_odom
 from bt_companion.perception.types import DetectionResult, Detector
@@ -64,8 +65,7 @@ class StaticGround:
         self._past: deque[tuple[float, np.ndarray]] = deque()
 
     def _keys(self, xy: np.ndarray) -> np.ndarray:
-        c = np.floor(np.asarray(xy, dtype=float).reshape(-1, 2) / self.cell_m).astype(np.int64)
-        return np.unique(c[:, 0] * (1 << 32) + c[:, 1])
+        return np.unique(cell_keys(np.asarray(xy, dtype=float).reshape(-1, 2), self.cell_m))
 
     def fractions(self, t: float, pieces: tuple[np.ndarray, ...] | list[np.ndarray]) -> np.ndarray:
         """Share of each piece's cells that held an obstacle ``recent_s``..``window_s`` before ``t``.

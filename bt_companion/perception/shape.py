@@ -266,8 +266,7 @@ class ScanMemory:
         self._past.clear()
 
     def _keys(self, xy: np.ndarray) -> np.ndarray:
-        cells = np.floor(xy / self.cell_m).astype(np.int64)
-        return cells[:, 0] * _KEY_STRIDE + cells[:, 1]
+        return cell_keys(xy, self.cell_m)
 
     def add(self, points: np.ndarray, weights: np.ndarray | None = None) -> None:
         """Remember one scan's band returns (N, 3) in odom, with their raw-return weights."""
@@ -325,6 +324,11 @@ class ScanMemory:
 _KEY_STRIDE = 1 << 32  # cell (i, j) -> i * stride + j: odom cells never reach 2^31 of 0.1 m
 
 
-__all__ = ["HEAD_BAND", "TORSO_BAND", "ScanMemory", "ShadowTest", "head_step_evidence", "head_step_evidence_many",
-           "logistic", "top_in_view", "tops_in_view",
-           "wrap_pi"]
+def cell_keys(xy: np.ndarray, cell_m: float) -> np.ndarray:
+    """One int64 key per point (N, 2) for its ``cell_m`` grid cell in odom, comparable across scans."""
+    cells = np.floor(xy / cell_m).astype(np.int64)
+    return cells[:, 0] * _KEY_STRIDE + cells[:, 1]
+
+
+__all__ = ["HEAD_BAND", "TORSO_BAND", "ScanMemory", "ShadowTest", "cell_keys", "head_step_evidence",
+           "head_step_evidence_many", "logistic", "top_in_view", "tops_in_view", "wrap_pi"]

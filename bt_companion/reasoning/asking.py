@@ -280,8 +280,8 @@ class Question(ABC, Generic[In, T]):
         Off by default: with the flash preset on s1-s5 (LiDAR, 20 seeds) it raised the share of
         ticks a VLM steered in the s2 passage (0.71 -> 0.76, higher in 13 of 20 seeds) and left s3
         as it was, but s4 lagged in 4 of 20 episodes with it and in none without (measured
-        2026-12-18, before the cell choice looked down the group's path: ``CellParams.path_lookahead_s``
-        now keeps answers about the passage valid without asking about a forecast scene).
+        2026-12-18; the path lookahead, ``CellParams.path_lookahead_s``, is the other way tried to
+        keep answers about a passage valid, and is off by default too).
         """
         if self.config.forecast_s is not None:
             return self.config.forecast_s
